@@ -1,0 +1,451 @@
+"""Named tests for addon.solver: one per case of the case table and per known failure of other
+implementations (see the maths note), for infinite, finite, frustum, capped and open cones,
+lines, rays and segments; plus bad input.
+
+Most geometry is written in the cone's own frame (vertex at the origin, axis +z, slope 1/2, so
+the default finite cone has height 2 and base radius 1) where the answers are easy to state, and
+then placed in the world by `Placement`: a rotation, a translation (up to 1e6) and a scale, so
+that the floats the solver sees are off by ulps from the degenerate geometry they describe.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from addon.solver import Cone, Kind, intersect
+
+K = 0.5
+ANGLE = math.atan(K)  # tan(ANGLE) != 0.5 by an ulp: part of the point
+INF = math.inf
+
+
+class Placement:
+    """A similarity x -> centre + scale * R x, and direction lengths multiplied by `stretch`."""
+
+    def __init__(self, seed=None, centre=0.0, scale=1.0, stretch=1.0):
+        if seed is None:
+            self.rot = np.eye(3)
+        else:
+            q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+            self.rot = q * np.sign(np.diag(r))
+        rng = np.random.default_rng(None if seed is None else seed + 1)
+        direction = rng.normal(size=3)
+        self.centre = centre * direction / np.linalg.norm(direction)
+        self.scale = scale
+        self.stretch = stretch
+
+    def cone(self, angle=ANGLE, height=2.0, h_min=0.0, capped=True):
+        return Cone(self.centre, self.rot @ [0.0, 0.0, 1.0], angle,
+                    height * self.scale if math.isfinite(height) else INF,
+                    h_min * self.scale, capped)
+
+    def line(self, p, d):
+        return (self.centre + self.scale * (self.rot @ np.asarray(p, float)),
+                self.stretch * self.scale * (self.rot @ np.asarray(d, float)))
+
+
+PLACEMENTS = {
+    "local": Placement(),
+    "rotated": Placement(seed=1, centre=3.0),
+    "far": Placement(seed=2, centre=1e6),
+    "scaled": Placement(seed=3, centre=10.0, scale=1e3, stretch=1e-3),
+    "small": Placement(seed=4, centre=1e-2, scale=1e-3, stretch=1e3),
+}
+
+
+@pytest.fixture(params=list(PLACEMENTS))
+def place(request):
+    return PLACEMENTS[request.param]
+
+
+def solve(place, p, d, t_min=-INF, t_max=INF, **cone):
+    """Kind, count and t of one line in local coordinates (t scaled back to the local line)."""
+    origin, direction = place.line(p, d)
+    hits = intersect(place.cone(**cone), origin, direction, t_min / place.stretch,
+                     t_max / place.stretch)
+    return Kind(hits.kind[0]), int(hits.count[0]), hits.t[0] * place.stretch
+
+
+def assert_hits(result, kind, ts, rel=1e-9):
+    got_kind, count, t = result
+    assert got_kind == kind, f"{got_kind.name} != {kind.name} (t = {t})"
+    assert count == len(ts)
+    for got, want in zip(t[:count], ts, strict=True):
+        if math.isinf(want):
+            assert got == want
+        else:
+            assert got == pytest.approx(want, rel=rel, abs=rel * 10)
+    assert np.isnan(t[count:]).all()
+
+
+FINITE = {"height": 2.0}
+INFINITE = {"height": INF}
+FRUSTUM = {"height": 2.0, "h_min": 1.0}
+OPEN = {"height": 2.0, "capped": False}
+OPEN_FRUSTUM = {"height": 2.0, "h_min": 1.0, "capped": False}
+
+
+# Case 1: delta < 0.
+@pytest.mark.parametrize("cone", [FINITE, INFINITE, OPEN])
+def test_line_that_misses_has_no_hit(place, cone):
+    assert_hits(solve(place, (-3, 2, 1), (1, 0, 0), **cone), Kind.NONE, [])
+
+
+# Case 2, c2 < 0: tangent lines (the touch point is not the vertex).
+@pytest.mark.parametrize("cone", [FINITE, INFINITE, OPEN, FRUSTUM | {"h_min": 0.4}])
+def test_tangent_line_touches_once(place, cone):
+    # Perpendicular to the axis, touching at height 1 (radius 0.5), at x = 0.
+    assert_hits(solve(place, (-3, 0.5, 1), (1, 0, 0), **cone), Kind.TANGENT, [3])
+
+
+@pytest.mark.parametrize("cone", [FINITE, INFINITE, OPEN])
+def test_oblique_tangent_line_touches_once(place, cone):
+    # In the tangent plane along the generator through (0.5, 0, 1): direction = the circle's
+    # tangent (0, 1, 0) tilted along the generator (0.5, 0, 1).
+    d = np.array([0.5, 2.0, 1.0])
+    assert_hits(solve(place, np.array([0.5, 0, 1]) - 2 * d, d, **cone), Kind.TANGENT, [2])
+
+
+# Known failure: "through the vertex" tested as h(t) = 0 instead of |X(t) - V| = 0.
+def test_tangent_perpendicular_to_the_axis_is_not_taken_for_the_vertex_in_a_frustum(place):
+    # A frustum would return nothing if this tangent were clipped as a vertex touch.
+    assert_hits(solve(place, (-3, 0.75, 1.5), (1, 0, 0), **FRUSTUM), Kind.TANGENT, [3])
+
+
+def test_tangent_perpendicular_to_the_axis_is_not_taken_for_the_vertex_in_a_short_cone(place):
+    # ... and a short cone would return the vertex, or a point, for the wrong reason.
+    assert_hits(solve(place, (-3, 0.25, 0.5), (1, 0, 0), height=0.75), Kind.TANGENT, [3])
+
+
+@pytest.mark.parametrize("cone", [FINITE, OPEN, INFINITE])
+def test_tangent_touching_beyond_the_height_misses_a_finite_cone(place, cone):
+    result = solve(place, (-3, 1.5, 3), (1, 0, 0), **cone)
+    if math.isinf(cone["height"]):
+        assert_hits(result, Kind.TANGENT, [3])
+    else:
+        assert_hits(result, Kind.NONE, [])
+
+
+@pytest.mark.parametrize("cone", [FRUSTUM, OPEN_FRUSTUM])
+def test_tangent_below_the_top_cap_misses_a_frustum(place, cone):
+    assert_hits(solve(place, (-3, 0.25, 0.5), (1, 0, 0), **cone), Kind.NONE, [])
+
+
+# Case 2, c2 < 0 at the vertex: through the vertex from outside.
+@pytest.mark.parametrize("cone", [FINITE, INFINITE, OPEN])
+@pytest.mark.parametrize("d", [(1, 0, 0), (1, 0.3, 0.2), (1, 0, -1)])
+def test_line_through_the_vertex_from_outside_touches_the_vertex(place, cone, d):
+    d = np.array(d, float)
+    assert_hits(solve(place, -3 * d, d, **cone), Kind.TANGENT, [3])
+
+
+@pytest.mark.parametrize("cone", [FRUSTUM, OPEN_FRUSTUM])
+def test_line_through_the_vertex_misses_a_frustum(place, cone):
+    assert_hits(solve(place, (-3, 0, 0), (1, 0, 0), **cone), Kind.NONE, [])
+
+
+# Case 2, c2 > 0: through the vertex from inside.
+def test_axis_line_enters_at_the_vertex_and_leaves_through_the_base(place):
+    assert_hits(solve(place, (0, 0, -1), (0, 0, 1), **FINITE), Kind.CROSSING, [1, 3])
+
+
+@pytest.mark.parametrize("cone", [INFINITE, OPEN])
+def test_axis_line_crosses_an_open_or_infinite_cone_at_the_vertex_only(place, cone):
+    assert_hits(solve(place, (0, 0, -1), (0, 0, 1), **cone), Kind.CROSSING, [1])
+
+
+def test_steep_line_through_the_vertex_enters_there(place):
+    d = np.array([0.2, 0.1, 1.0])  # inside the cone's directions
+    assert_hits(solve(place, -d, d, **INFINITE), Kind.CROSSING, [1])
+
+
+def test_axis_line_through_a_frustum_crosses_both_caps(place):
+    assert_hits(solve(place, (0, 0, -1), (0, 0, 1), **FRUSTUM), Kind.CROSSING, [2, 3])
+    assert_hits(solve(place, (0, 0, -1), (0, 0, 1), **OPEN_FRUSTUM), Kind.NONE, [])
+
+
+# Case 3, c2 < 0: enters and leaves one nappe.
+@pytest.mark.parametrize("cone", [FINITE, INFINITE, OPEN])
+def test_line_across_the_cone_enters_and_leaves(place, cone):
+    # At height 1 the radius is 0.5: x = -0.5 and 0.5.
+    assert_hits(solve(place, (-3, 0, 1), (1, 0, 0), **cone), Kind.CROSSING, [2.5, 3.5])
+
+
+def test_line_across_the_mirror_nappe_misses(place):
+    for cone in (FINITE, INFINITE, OPEN):
+        assert_hits(solve(place, (-3, 0, -1), (1, 0, 0), **cone), Kind.NONE, [])
+
+
+# Case 3, c2 > 0: one root per nappe; only the upper one counts.
+def test_steep_line_crosses_the_upper_nappe_once(place):
+    # x = 0.2 + 0.1 z meets x = 0.5 z at z = 0.5 (and the mirror nappe at z = -1/3).
+    assert_hits(solve(place, (0.2, 0, 0), (0.1, 0, 1), **INFINITE), Kind.CROSSING, [0.5])
+    assert_hits(solve(place, (0.2, 0, 0), (0.1, 0, 1), **OPEN), Kind.CROSSING, [0.5])
+    # Capped: it leaves through the base at z = 2 (radius 0.4 < 1).
+    assert_hits(solve(place, (0.2, 0, 0), (0.1, 0, 1), **FINITE), Kind.CROSSING, [0.5, 2])
+
+
+# Case 4: parallel to a generator, one root t = -c0 / (2 c1) (not -c2 / (2 c1) = 0).
+@pytest.mark.parametrize(("cone", "ts"), [(INFINITE, [0.5]), (OPEN, [0.5]), (FINITE, [0.5, 2])])
+def test_parallel_to_a_generator_has_one_root(place, cone, ts):
+    # x = -0.5 + 0.5 z meets the opposite generator x = -0.5 z at z = 0.5; capped, it leaves
+    # through the base at z = 2.
+    assert_hits(solve(place, (-0.5, 0, 0), (0.5, 0, 1), **cone), Kind.CROSSING, ts)
+
+
+def test_parallel_to_a_generator_root_is_not_at_the_origin(place):
+    # The 2000 formula -c2/(2 c1) puts every such root at t = 0: here t = 0 is not a hit.
+    kind, count, t = solve(place, (-1, 0, -1), (0.5, 0, 1), **INFINITE)
+    assert (kind, count) == (Kind.CROSSING, 1)
+    # x = -1 + 0.5 t meets x = -0.5 z = 0.5 - 0.5 t at t = 1.5 (height 0.5).
+    assert t[0] == pytest.approx(1.5, rel=1e-9)
+
+
+def test_parallel_to_a_generator_on_the_mirror_side_misses(place):
+    assert_hits(solve(place, (0.5, 0, 0), (0.5, 0, 1), **INFINITE), Kind.NONE, [])
+
+
+def test_parallel_to_a_generator_going_down_still_hits(place):
+    # The same line as in test_parallel_to_a_generator_has_one_root, direction reversed.
+    assert_hits(solve(place, (-0.5, 0, 0), (-0.5, 0, -1), **INFINITE), Kind.CROSSING, [-0.5])
+
+
+# Case 5: c2 = c1 = 0, c0 != 0 (the 2000 text says "c2 != 0" here).
+@pytest.mark.parametrize("cone", [FINITE, INFINITE, OPEN])
+def test_parallel_to_a_generator_beside_it_misses(place, cone):
+    assert_hits(solve(place, (0, 0.3, 0), (0.5, 0, 1), **cone), Kind.NONE, [])
+
+
+# Case 6: the line lies on a generator: a segment or ray, not a point.
+@pytest.mark.parametrize(("cone", "ts"), [
+    (INFINITE, [1, INF]), (FINITE, [1, 3]), (OPEN, [1, 3]), (FRUSTUM, [2, 3]),
+    (OPEN_FRUSTUM, [2, 3])])
+def test_generator_line_lies_on_the_surface(place, cone, ts):
+    assert_hits(solve(place, (-0.5, 0, -1), (0.5, 0, 1), **cone), Kind.SEGMENT, ts)
+
+
+def test_generator_line_pointing_down_gives_the_same_segment(place):
+    assert_hits(solve(place, (1.5, 0, 3), (-0.5, 0, -1), **FINITE), Kind.SEGMENT, [1, 3])
+    assert_hits(solve(place, (1.5, 0, 3), (-0.5, 0, -1), **INFINITE), Kind.SEGMENT, [-INF, 3])
+
+
+def test_generator_segment_and_ray_are_clipped_to_their_range(place):
+    p, d = (-0.5, 0, -1), (0.5, 0, 1)
+    assert_hits(solve(place, p, d, 0, 2, **FINITE), Kind.SEGMENT, [1, 2])
+    assert_hits(solve(place, p, d, 2, INF, **INFINITE), Kind.SEGMENT, [2, INF])
+    assert_hits(solve(place, p, d, 0, 0.5, **FINITE), Kind.NONE, [])
+
+
+# Caps: chords in a cap plane, rims.
+@pytest.mark.parametrize(("cone", "z", "kind", "ts"), [
+    (FINITE, 2, Kind.SEGMENT, [2, 4]), (OPEN, 2, Kind.CROSSING, [2, 4]),
+    (FRUSTUM, 1, Kind.SEGMENT, [2.5, 3.5]), (OPEN_FRUSTUM, 1, Kind.CROSSING, [2.5, 3.5])])
+def test_chord_in_a_cap_plane(place, cone, z, kind, ts):
+    assert_hits(solve(place, (-3, 0, z), (1, 0, 0), **cone), kind, ts)
+
+
+@pytest.mark.parametrize("cone", [FINITE, OPEN])
+def test_line_tangent_to_the_rim_in_the_base_plane_touches_once(place, cone):
+    assert_hits(solve(place, (-3, 1, 2), (1, 0, 0), **cone), Kind.TANGENT, [3])
+
+
+def test_line_grazing_the_rim_from_outside_touches_a_closed_cone_once(place):
+    # Through the rim point (1, 0, 2), leaving the side outward and the base downward.
+    d = np.array([1.0, 0.0, -0.1])
+    p = np.array([1.0, 0.0, 2.0]) - 2 * d
+    assert_hits(solve(place, p, d, **FINITE), Kind.TANGENT, [2])
+    # The open cone has no base: the line just crosses its side at the rim.
+    assert_hits(solve(place, p, d, **OPEN), Kind.CROSSING, [2])
+
+
+def test_line_through_the_base_crosses_an_open_cone_once(place):
+    # Enters through the side at height 1, would leave through the (absent) base.
+    d = np.array([0.0, 0.0, 1.0])
+    assert_hits(solve(place, (0.4, 0, 0), d, **OPEN), Kind.CROSSING, [0.8])
+    assert_hits(solve(place, (0.4, 0, 0), d, **FINITE), Kind.CROSSING, [0.8, 2])
+
+
+# Rays and segments.
+def test_segment_inside_a_closed_cone_has_no_hit(place):
+    assert_hits(solve(place, (-0.1, 0, 1), (0.2, 0, 0), 0, 1, **FINITE), Kind.NONE, [])
+
+
+def test_ray_from_inside_a_closed_cone_leaves_once(place):
+    assert_hits(solve(place, (0, 0, 1), (1, 0, 0), 0, INF, **FINITE), Kind.CROSSING, [0.5])
+
+
+def test_segment_ending_on_the_surface_hits_at_its_end(place):
+    assert_hits(solve(place, (-1.5, 0, 1), (1, 0, 0), 0, 1, **FINITE), Kind.CROSSING, [1])
+    assert_hits(solve(place, (-1.5, 0, 1), (1, 0, 0), 0, 1, **OPEN), Kind.CROSSING, [1])
+
+
+def test_segment_short_of_the_surface_misses(place):
+    assert_hits(solve(place, (-1.5, 0, 1), (1, 0, 0), 0, 0.99, **FINITE), Kind.NONE, [])
+
+
+def test_ray_pointing_away_misses(place):
+    assert_hits(solve(place, (-3, 0, 1), (-1, 0, 0), 0, INF, **FINITE), Kind.NONE, [])
+
+
+def test_ray_starting_at_the_vertex_inside_enters_there(place):
+    assert_hits(solve(place, (0, 0, 0), (0, 0, 1), 0, INF, **FINITE), Kind.CROSSING, [0, 2])
+
+
+# Known failure: cos^2 formulations collapse small angles; tiny and near-flat angles.
+@pytest.mark.parametrize("angle", [1e-9, 1e-6])
+def test_needle_cones_keep_their_width(angle):
+    place = PLACEMENTS["rotated"]
+    k = math.tan(angle)
+    cone = {"angle": angle, "height": 1.0}
+    # Across the axis at height 0.5: the chord is 2 * 0.5 k long, centred on x = 0.
+    kind, count, t = solve(place, (-3, 0, 0.5), (1, 0, 0), **cone)
+    assert (kind, count) == (Kind.CROSSING, 2)
+    assert t[0] == pytest.approx(3 - 0.5 * k, abs=1e-3 * k)
+    assert t[1] == pytest.approx(3 + 0.5 * k, abs=1e-3 * k)
+    assert_hits(solve(place, (-3, 0.5 * k, 0.5), (1, 0, 0), **cone), Kind.TANGENT, [3])
+    assert_hits(solve(place, (-3, 0.6 * k, 0.5), (1, 0, 0), **cone), Kind.NONE, [])
+    assert_hits(solve(place, (0, 0, -1), (0, 0, 1), **cone), Kind.CROSSING, [1, 2])
+
+
+def test_near_flat_cone():
+    place = PLACEMENTS["rotated"]
+    angle = math.pi / 2 - 1e-6
+    k = math.tan(angle)
+    cone = {"angle": angle, "height": 1e-6}  # base radius ~1
+    assert_hits(solve(place, (0, 0, -1), (0, 0, 1), **cone), Kind.CROSSING, [1, 1 + 1e-6])
+    h = 0.5e-6
+    assert_hits(solve(place, (-3, k * h, h), (1, 0, 0), **cone), Kind.TANGENT, [3], rel=1e-6)
+    kind, count, t = solve(place, (-3, 0, h), (1, 0, 0), **cone)
+    assert (kind, count) == (Kind.CROSSING, 2)
+    assert t[0] == pytest.approx(3 - k * h, rel=1e-6)
+
+
+# Known failure: absolute epsilons make lines parallel to a generator always miss.
+@pytest.mark.parametrize("stretch", [1e-3, 1.0, 1e3])
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_parallel_to_a_generator_hits_at_every_scale(scale, stretch):
+    place = Placement(seed=7, centre=5.0 * scale, scale=scale, stretch=stretch)
+    assert_hits(solve(place, (-0.5, 0, 0), (0.5, 0, 1), **INFINITE), Kind.CROSSING, [0.5])
+    assert_hits(solve(place, (-0.5, 0, -1), (0.5, 0, 1), **FINITE), Kind.SEGMENT, [1, 3])
+
+
+def test_degenerate_lines_survive_rounding_in_many_frames():
+    """Tangents, generators, parallels and vertex lines rotated into 50 random frames."""
+    cases = [
+        ((-3, 0.5, 1), (1, 0, 0), FINITE, Kind.TANGENT),
+        ((-0.5, 0, -1), (0.5, 0, 1), FINITE, Kind.SEGMENT),
+        ((-0.5, 0, 0), (0.5, 0, 1), INFINITE, Kind.CROSSING),
+        ((0, 0.3, 0), (0.5, 0, 1), INFINITE, Kind.NONE),
+        ((-3, 0, 0), (1, 0, 0), FINITE, Kind.TANGENT),
+        ((-3, 0, 2), (1, 0, 0), FINITE, Kind.SEGMENT),
+        ((-3, 1, 2), (1, 0, 0), FINITE, Kind.TANGENT),
+    ]
+    for seed in range(50):
+        place = Placement(seed=100 + seed, centre=10.0 ** (seed % 7), scale=1.0)
+        for p, d, cone, kind in cases:
+            assert solve(place, p, d, **cone)[0] == kind, (seed, p, d)
+
+
+# Bad input.
+@pytest.mark.parametrize(("kwargs", "name"), [
+    ({"vertex": (0, np.nan, 0)}, "vertex"), ({"vertex": (np.inf, 0, 0)}, "vertex"),
+    ({"vertex": (0, 0)}, "vertex"), ({"axis": (0, 0, 0)}, "axis"),
+    ({"axis": (0, np.nan, 1)}, "axis"), ({"axis": "up"}, "axis"), ({"angle": 0.0}, "angle"),
+    ({"angle": math.pi / 2}, "angle"), ({"angle": -0.1}, "angle"), ({"angle": np.nan}, "angle"),
+    ({"angle": "wide"}, "angle"), ({"height": 0.0}, "height"), ({"height": -1.0}, "height"),
+    ({"height": np.nan}, "height"), ({"h_min": -0.1}, "h_min"), ({"h_min": np.inf}, "h_min"),
+    ({"h_min": 2.0}, "height"), ({"h_min": 3.0}, "height")])
+def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
+    args = {"vertex": (0, 0, 0), "axis": (0, 0, 1), "angle": 0.5, "height": 2.0} | kwargs
+    with pytest.raises(ValueError, match=name):
+        Cone(**args)
+
+
+def test_any_axis_length_is_normalised():
+    for length in (1e-300, 1e-5, 1.0, 1e5, 1e300):
+        cone = Cone((0, 0, 0), (0, 0, length), 0.5)
+        np.testing.assert_allclose(cone.axis, [0, 0, 1])
+
+
+@pytest.mark.parametrize(("origins", "directions"), [
+    (np.zeros((4, 2)), np.ones((4, 2))), (np.zeros((4, 3, 1)), np.ones((4, 3, 1))),
+    (np.zeros((4, 3)), np.ones((5, 3))), (np.zeros(4), np.ones(4)), ("abc", (1, 0, 0))])
+def test_wrong_line_shapes_raise(origins, directions):
+    with pytest.raises(ValueError):
+        intersect(Cone((0, 0, 0), (0, 0, 1), 0.5), origins, directions)
+
+
+def test_wrong_range_shapes_raise():
+    cone = Cone((0, 0, 0), (0, 0, 1), 0.5)
+    with pytest.raises(ValueError, match="t_min"):
+        intersect(cone, np.zeros((4, 3)), np.ones((4, 3)), t_min=np.zeros(3))
+    with pytest.raises(ValueError, match="t_max"):
+        intersect(cone, np.zeros((4, 3)), np.ones((4, 3)), t_max=np.zeros((4, 1)))
+
+
+def test_invalid_rows_do_not_disturb_their_neighbours():
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    good_p, good_d = (-3, 0, 1), (1, 0, 0)
+    rows = [
+        (good_p, good_d, -INF, INF, Kind.CROSSING),
+        (good_p, (0, 0, 0), -INF, INF, Kind.INVALID),
+        ((np.nan, 0, 1), good_d, -INF, INF, Kind.INVALID),
+        (good_p, (np.inf, 0, 0), -INF, INF, Kind.INVALID),
+        ((np.inf, 0, 1), good_d, -INF, INF, Kind.INVALID),
+        (good_p, good_d, np.nan, INF, Kind.INVALID),
+        (good_p, good_d, 0.0, np.nan, Kind.INVALID),
+        (good_p, good_d, 1.0, 0.0, Kind.INVALID),
+        (good_p, (1e-200, 0, 0), -INF, INF, Kind.CROSSING),
+        (good_p, (1e200, 0, 0), -INF, INF, Kind.CROSSING),
+        (good_p, good_d, -INF, INF, Kind.CROSSING),
+    ]
+    p, d, lo, hi, kinds = (np.array(x, dtype=float) for x in zip(*rows, strict=True))
+    hits = intersect(cone, p, d, lo, hi)
+    np.testing.assert_array_equal(hits.kind, kinds.astype(int))
+    invalid = hits.kind == Kind.INVALID
+    assert (hits.count[invalid] == 0).all() and np.isnan(hits.t[invalid]).all()
+    np.testing.assert_allclose(hits.t[0], [2.5, 3.5])
+    np.testing.assert_allclose(hits.t[-1], [2.5, 3.5])
+    np.testing.assert_allclose(hits.t[8] * 1e-200, [2.5, 3.5])
+    np.testing.assert_allclose(hits.t[9] * 1e200, [2.5, 3.5])
+
+
+def test_points_are_origins_plus_t_directions():
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    hits = intersect(cone, [[-3, 0, 1], [-3, 0.5, 1], [-3, 5, 1]], [1, 0, 0])
+    np.testing.assert_allclose(hits.points[0], [[-0.5, 0, 1], [0.5, 0, 1]])
+    np.testing.assert_allclose(hits.points[1, 0], [0, 0.5, 1])
+    assert np.isnan(hits.points[1, 1]).all() and np.isnan(hits.points[2]).all()
+
+
+def test_a_single_line_gives_one_row():
+    hits = intersect(Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0), (-3, 0, 1), (1, 0, 0))
+    assert hits.t.shape == (1, 2) and hits.kind.shape == (1,) and len(hits) == 1
+
+
+def test_blender_default_cone_from_its_rings():
+    # primitive_cone_add defaults: radius1 = 1 at z = -1, radius2 = 0 at z = +1.
+    cone = Cone.from_rings((0, 0, -1), 1.0, (0, 0, 1), 0.0)
+    np.testing.assert_allclose(cone.vertex, [0, 0, 1])
+    np.testing.assert_allclose(cone.axis, [0, 0, -1])
+    assert cone.angle == pytest.approx(math.atan(0.5))
+    assert (cone.height, cone.h_min) == (pytest.approx(2.0), 0.0)
+    assert Cone.from_apex_base((0, 0, 1), (0, 0, -1), 1.0).height == pytest.approx(2.0)
+
+
+def test_frustum_from_its_rings():
+    cone = Cone.from_rings((0, 0, -1), 1.0, (0, 0, 1), 0.5, capped=False)
+    np.testing.assert_allclose(cone.vertex, [0, 0, 3])
+    assert (cone.height, cone.h_min) == (pytest.approx(4.0), pytest.approx(2.0))
+    assert not cone.capped
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (((0, 0, 0), 1.0, (0, 0, 1), 1.0), "cylinder"), (((0, 0, 0), 1.0, (0, 0, 0), 0.0), "centre"),
+    (((0, 0, 0), -1.0, (0, 0, 1), 0.0), "radii")])
+def test_bad_rings_raise(args, match):
+    with pytest.raises(ValueError, match=match):
+        Cone.from_rings(*args)
