@@ -1,0 +1,529 @@
+"""Blender's own mesh raycast as an independent reference for the analytic solver.
+
+Needs bpy / mathutils (import it lazily from code that must also run without Blender).
+
+    from addon import raycast
+    results = raycast.verify(bpy.context)                   # the selection, as the operator sees it
+    results = raycast.verify(objects, depsgraph, proxy_sides=256, tolerance_scale=1.0,
+                             edge_mode="SEGMENT", empty_mode="RAY", empty_axis="Z")
+    for r in results:                                       # one PairResult per (cone, line source)
+        print(r.cone, r.source, r.ok, r.matched, r.max_deviation, r.tolerance, r.grazing)
+
+verify(objects_or_context, depsgraph=None, *, proxy_sides=256, tolerance_scale=1.0, **line_options)
+    objects: any iterable of objects, or a bpy Context (its selected objects and depsgraph).
+    Objects that read_cone() accepts are cones, the others line sources (read_lines() with the
+    operator's options edge_mode / empty_mode / empty_axis / evaluated). Analytic hits come from
+    addon.solve.solve(), the operator's own code path. Returns list[PairResult], one per (cone,
+    line batch) pair, in cone order then batch order. verify_pairs() does the same for cones and
+    batches the caller has already read (the batch checker), optionally with its own HitTable.
+
+The pieces, usable on their own:
+- Caster: all hits of many lines with one mesh, through ONE reused BVHTree in object space.
+  Caster.from_object(obj, depsgraph) (evaluated mesh; the edit-mode mesh of an object in edit
+  mode) or Caster.from_polygons(vertices, polygons). cast(origins, directions, t_min, t_max)
+  returns RayHits: the sorted parameters t on the caller's own lines (not distances), per line.
+- proxy_polygons(cone, sides, height): the inscribed polygon mesh of an analytic cone. Spots,
+  cone empties and marked cones are cast against it. It goes straight into a BVHTree, so no mesh
+  datablock is ever created and none can be left behind.
+- compare(...): analytic hits against RayHits for one pair, aware that the mesh is an inscribed
+  polygon (see "Tolerance and grazing" below).
+
+How all hits are found. The tree normalises directions and only takes finite distances, so each
+line is first clipped (in float64) to the mesh's bounding sphere: infinite lines and rays become
+a finite stretch starting on the sphere, which also moves far-away origins close to the mesh
+before they are rounded to mathutils' 32-bit floats. Casting starts there; after every hit at
+distance d the next cast starts STEP (2^-21 of the mesh's coordinate size, a few float32 ulps)
+past it, from a fresh float64 origin on the line, with the remaining distance; t = t_start +
+d / |D|. Duplicates: a line through a shared edge or vertex is reported once per face there, at
+t values that differ by float32 noise (more for oblique hits on thin faces). Along a line a
+closed or convex mesh is alternately entered and left, so a hit whose face points the same way
+(sign of normal . direction) as the previous hit, within MERGE / |cos(incidence)| of it, is that
+hit again and is dropped. Genuinely distinct close hits (in and out at a rim, a corner cut
+off) face opposite ways and are kept however close they are.
+
+Tolerance and grazing. A mesh cone with n sides is an inscribed polygon: its surface lies
+between the true cone and the "inner" cone of slope tan(theta) cos(pi/n) (same apex, axis and
+caps; the radial gap at radius r is r (1 - cos(pi/n))). Both bound convex solids nested around the
+polygon's solid, so where a line enters (or leaves) all three, the polygon's hit lies between
+the true cone's t and the inner cone's t. The tolerance of each hit is therefore
+|t_true - t_inner| -- to first order gap cos(theta) / (|cos(incidence)| |D|), the formula the
+issue names, but exact for caps (no gap: tolerance 0 there), rims and steep lines -- plus
+float32 noise, times tolerance_scale, reported in world units. The noise is 16 + n / (2 pi
+sin(theta)) float32 ulps of the mesh's size (the 32-bit ray-triangle test loses accuracy on long
+thin faces, and a side face is that much longer than wide), over |cos(incidence)| from the
+raycast's face normal (floored at 1/16).
+A line is "grazing" -- compared with neither side, counted in PairResult.grazing -- when the
+solver on the true and on the inner cone disagree (different hit counts: the line passes through
+the gap band, so the polygon may honestly hit or miss), when either reports TANGENT or SEGMENT
+(a touch, a line along a generator or in a cap plane: the raycast of a line lying on or touching
+the surface is ill-defined; SEGMENT results are thus never compared, only counted as grazing),
+when a hit lies within the noise band of a finite end of the line's range (an edge ending on
+the surface), or when the line passes an open cone's open end within the rim's facet band
+(there the true surface can be crossed just past the rim and the polygon just before it).
+Everything else must agree: equal counts are paired in order and each pair must be within its
+tolerance; unequal counts are matched nearest-first within tolerance and the rest are unmatched
+on their side.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from mathutils import Vector
+from mathutils.bvhtree import BVHTree
+
+from .solver import Cone, Kind, intersect
+
+__all__ = [
+    "Caster",
+    "PairResult",
+    "RayHits",
+    "compare",
+    "proxy_polygons",
+    "verify",
+    "verify_pairs",
+]
+
+# Restart step after a hit, and the band in which a hit facing the same way as the previous one
+# is a duplicate, as fractions of the mesh's coordinate size (see the docstring).
+STEP = 2.0**-21
+MERGE = 2.0**-12
+# One float32 ulp, relative: mesh vertices, ray origins and the tree's arithmetic are 32-bit.
+ULP = 2.0**-24
+# Below this |cos(incidence)| the noise bound stops growing: such lines are grazing anyway.
+COS_FLOOR = 1.0 / 16.0
+# Proxies of infinite cones reach this far past the highest point the lines need.
+PROXY_MARGIN = 1.25
+
+
+@dataclass(frozen=True)
+class RayHits:
+    """Raycast hits of N lines, flat and sorted by (line, t).
+
+    line (H,): the line of each hit; t (H,): parameter on the caller's line; normal (H, 3):
+    object-space face normal; count (N,): hits per line; start (N,): offset of each line's hits;
+    ulp: one float32 ulp of the mesh's coordinates (object-space length), the unit of its noise.
+    """
+
+    line: np.ndarray
+    t: np.ndarray
+    normal: np.ndarray
+    count: np.ndarray
+    start: np.ndarray
+    ulp: float
+
+    def of(self, i: int) -> slice:
+        """The slice of line i's hits in the flat arrays."""
+        return slice(self.start[i], self.start[i] + self.count[i])
+
+
+class Caster:
+    """All hits of lines with one triangle mesh, in that mesh's own (object) space."""
+
+    def __init__(self, tree: BVHTree, vertices: np.ndarray):
+        vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+        self.tree = tree
+        self.centre = (lo + hi) / 2
+        # Padded so that a hit on the sphere itself (a vertex on it) is still inside the stretch.
+        radius = float(np.linalg.norm(vertices - self.centre, axis=1).max())
+        self.size = radius + float(np.abs(self.centre).max())
+        self.radius = radius + 4 * STEP * self.size
+
+    @classmethod
+    def from_polygons(cls, vertices, polygons) -> Caster:
+        verts = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        tree = BVHTree.FromPolygons([tuple(v) for v in verts], [tuple(p) for p in polygons])
+        return cls(tree, verts)
+
+    @classmethod
+    def from_object(cls, obj, depsgraph) -> Caster:
+        """The evaluated mesh of obj (modifiers applied), or its edit-mode mesh in edit mode."""
+        if obj.mode == "EDIT":
+            import bmesh
+
+            bm = bmesh.from_edit_mesh(obj.data)
+            verts = np.array([v.co for v in bm.verts], dtype=np.float64)
+            return cls(BVHTree.FromBMesh(bm), verts)
+        evaluated = obj.evaluated_get(depsgraph)
+        mesh = evaluated.to_mesh()
+        try:
+            verts = np.empty(len(mesh.vertices) * 3, dtype=np.float64)
+            mesh.vertices.foreach_get("co", verts)
+        finally:
+            evaluated.to_mesh_clear()
+        return cls(BVHTree.FromObject(obj, depsgraph), verts)
+
+    def cast(self, origins, directions, t_min=-math.inf, t_max=math.inf) -> RayHits:
+        """All hits of X(t) = origins + t directions, t in [t_min, t_max] (object space)."""
+        o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+        d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        n = len(o)
+        lo = np.broadcast_to(np.asarray(t_min, dtype=np.float64), (n,))
+        hi = np.broadcast_to(np.asarray(t_max, dtype=np.float64), (n,))
+        with np.errstate(all="ignore"):
+            length = np.linalg.norm(d, axis=1)
+            w = o - self.centre
+            t_close = -np.einsum("ij,ij->i", w, d) / length**2
+            miss = np.linalg.norm(w + t_close[:, None] * d, axis=1)
+            half = np.sqrt(self.radius**2 - miss**2) / length
+            first = np.maximum(lo, t_close - half)
+            last = np.minimum(hi, t_close + half)
+            ok = (np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1) & (length > 0)
+                  & (miss <= self.radius) & (first <= last))
+        step = STEP * self.size
+        lines, ts, normals = [], [], []
+        ray_cast = self.tree.ray_cast
+        for i in np.flatnonzero(ok):
+            size, t, end = length[i], first[i], last[i]
+            unit = Vector(d[i] / size)
+            previous = None  # (t, n.u) of this line's last kept hit
+            while t <= end:
+                loc, normal, _face, dist = ray_cast(Vector(o[i] + t * d[i]), unit, (end - t) * size)
+                if loc is None:
+                    break
+                t_hit = t + dist / size
+                t = t_hit + step / size
+                facing = normal.dot(unit)
+                if previous is not None and (previous[1] > 0) == (facing > 0):
+                    # A closed or convex mesh alternates entering and leaving along a line, so a
+                    # hit facing like the previous one within the noise band is that hit again,
+                    # reported by a neighbouring face at a shared edge or vertex.
+                    cos_inc = max(min(abs(facing), abs(previous[1])), COS_FLOOR)
+                    if (t_hit - previous[0]) * size <= MERGE * self.size / cos_inc:
+                        continue
+                previous = (t_hit, facing)
+                lines.append(i)
+                ts.append(t_hit)
+                normals.append(normal[:])
+        line = np.array(lines, dtype=np.int64)
+        count = np.bincount(line, minlength=n).astype(np.int64)
+        start = np.concatenate(([0], np.cumsum(count)[:-1])).astype(np.int64)
+        return RayHits(line, np.array(ts, dtype=np.float64),
+                       np.array(normals, dtype=np.float64).reshape(-1, 3), count, start,
+                       ULP * self.size)
+
+
+def proxy_polygons(cone: Cone, sides: int, height: float | None = None):
+    """Vertices (V, 3) and polygons of the n-gon mesh inscribed in cone, in the cone's space.
+
+    Ring vertex i sits at angle 2 pi i / n in the cone's frame. height: where to end an infinite
+    cone (required then); that end stays open, since the true cone has no cap there.
+    """
+    if sides < 3:
+        raise ValueError(f"a proxy needs at least 3 sides, got {sides}")
+    top = cone.height if math.isfinite(cone.height) else height
+    if top is None or not (math.isfinite(top) and top > cone.h_min):
+        raise ValueError(f"an infinite cone's proxy needs a finite height > h_min, got {height!r}")
+    axis = cone.axis
+    helper = np.zeros(3)
+    helper[np.argmin(np.abs(axis))] = 1.0
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    phi = 2 * np.pi * np.arange(sides) / sides
+    around = np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
+
+    def ring(h):
+        return cone.vertex + h * axis + h * cone.slope * around
+
+    base = list(range(sides))
+    if cone.h_min > 0:
+        verts = np.vstack([ring(top), ring(cone.h_min)])
+        polys = [(i, (i + 1) % sides, sides + (i + 1) % sides, sides + i) for i in base]
+        if cone.capped:
+            polys.append(tuple(sides + i for i in base))
+    else:
+        verts = np.vstack([ring(top), cone.vertex[None, :]])
+        polys = [(i, (i + 1) % sides, sides) for i in base]
+    if cone.capped and math.isfinite(cone.height):
+        polys.append(tuple(base))
+    return verts, polys
+
+
+@dataclass
+class PairResult:
+    """Analytic hits of one (cone, line source) pair against the raycast.
+
+    Lengths are world-space. matched: pairs within tolerance; out_of_tolerance: pairs outside it;
+    unmatched_*: hits left without a partner; grazing: lines not compared (see module docstring).
+    max_deviation: the largest distance of a paired analytic hit from its raycast hit, and
+    tolerance: that pair's tolerance; worst_ratio: the largest deviation / tolerance of any pair
+    (ok needs it <= 1). deviations, tolerances: per pair. mismatches: one dict per failing line.
+    """
+
+    cone: str
+    source: str
+    sides: int
+    lines: int
+    analytic_hits: int = 0
+    raycast_hits: int = 0
+    matched: int = 0
+    out_of_tolerance: int = 0
+    unmatched_analytic: int = 0
+    unmatched_raycast: int = 0
+    grazing: int = 0
+    max_deviation: float = 0.0
+    tolerance: float = 0.0
+    worst_ratio: float = 0.0
+    deviations: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tolerances: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    mismatches: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not (self.out_of_tolerance or self.unmatched_analytic or self.unmatched_raycast)
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary (without the per-pair arrays)."""
+        return {
+            "cone": self.cone, "source": self.source, "sides": self.sides, "lines": self.lines,
+            "ok": self.ok, "analytic_hits": self.analytic_hits, "raycast_hits": self.raycast_hits,
+            "matched": self.matched, "out_of_tolerance": self.out_of_tolerance,
+            "unmatched_analytic": self.unmatched_analytic,
+            "unmatched_raycast": self.unmatched_raycast, "grazing": self.grazing,
+            "max_deviation": self.max_deviation, "tolerance": self.tolerance,
+            "worst_ratio": self.worst_ratio, "mismatches": self.mismatches,
+        }
+
+
+def inner_cone(cone: Cone, sides: int) -> Cone:
+    """The largest cone inside every n-gon inscribed in cone: same apex, axis and caps."""
+    return Cone(cone.vertex, cone.axis, math.atan(cone.slope * math.cos(math.pi / sides)),
+                height=cone.height, h_min=cone.h_min, capped=cone.capped)
+
+
+def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_line,
+            analytic_points, ray: RayHits, *, matrix=None, tolerance_scale: float = 1.0,
+            names: tuple[str, str] = ("", ""), index=None) -> PairResult:
+    """Compare analytic hit points with raycast hits for N lines and one cone.
+
+    Everything in the cone's object space: cone, the lines (origins/directions (N, 3), t_min/t_max
+    scalars or (N,)), analytic_points (H, 3) on lines analytic_line (H,), ray (Caster.cast of the
+    same lines against the n-sided mesh). matrix (4, 4): object to world, for world-space lengths.
+    names: (cone name, source name); index (N,): edge index per line, for the mismatch report.
+    """
+    o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    n = len(o)
+    lo = np.broadcast_to(np.asarray(t_min, dtype=np.float64), (n,))
+    hi = np.broadcast_to(np.asarray(t_max, dtype=np.float64), (n,))
+    linear = np.eye(3) if matrix is None else np.asarray(matrix, dtype=np.float64)[:3, :3]
+    a_line = np.asarray(analytic_line, dtype=np.int64).reshape(-1)
+    a_pts = np.asarray(analytic_points, dtype=np.float64).reshape(-1, 3)
+    length = np.linalg.norm(d, axis=1)
+    world_length = np.linalg.norm(d @ linear.T, axis=1)
+    with np.errstate(all="ignore"):
+        a_t = np.einsum("ij,ij->i", a_pts - o[a_line], d[a_line]) / length[a_line] ** 2
+    order = np.lexsort((a_t, a_line))
+    a_line, a_pts, a_t = a_line[order], a_pts[order], a_t[order]
+    a_count = np.bincount(a_line, minlength=n)
+    a_start = np.concatenate(([0], np.cumsum(a_count)[:-1]))
+
+    outer = intersect(cone, o, d, lo, hi)
+    # Measured on Blender's cones (n = 8..1024, half-angles 0.1..1.2): the 32-bit ray-triangle
+    # test loses accuracy on long thin faces, up to about half their aspect ratio in ulps; a side
+    # face is ~ n / (2 pi sin(theta)) times longer than wide.
+    noise_len = ray.ulp * (16 + sides / (2 * math.pi * math.sin(cone.angle)))
+    inner = intersect(inner_cone(cone, sides), o, d, lo, hi)
+    result = PairResult(names[0], names[1], sides, n, analytic_hits=len(a_t),
+                        raycast_hits=len(ray.t))
+    deviations, tolerances = [], []
+    rim = _through_open_rim(cone, sides, o, d, lo, hi)
+    busy = (a_count > 0) | (ray.count > 0) | (outer.count > 0) | (inner.count > 0)
+    for i in np.flatnonzero(busy):
+        ta = a_t[a_start[i]:a_start[i] + a_count[i]]
+        pa = a_pts[a_start[i]:a_start[i] + a_count[i]]
+        tr, nr = ray.t[ray.of(i)], ray.normal[ray.of(i)]
+        t_out = outer.t[i, :outer.count[i]]
+        t_in = inner.t[i, :inner.count[i]]
+        band = noise_len / (length[i] * COS_FLOOR)
+        ends = [e for e in (lo[i], hi[i]) if math.isfinite(e)]
+        near_end = any(abs(t - e) <= band for t in (*t_out, *tr) for e in ends)
+        if (outer.kind[i] in (Kind.TANGENT, Kind.SEGMENT, Kind.INVALID)
+                or inner.kind[i] in (Kind.TANGENT, Kind.SEGMENT)
+                or len(t_out) != len(t_in) or near_end or rim[i]):
+            result.grazing += 1
+            continue
+        gap = np.abs(t_out - t_in)
+        cos_inc = np.abs(nr @ d[i]) / (np.linalg.norm(nr, axis=1) * length[i])
+        noise = noise_len / (length[i] * np.maximum(cos_inc, COS_FLOOR))
+        pr = o[i] + tr[:, None] * d[i]
+
+        def pair(j, k, pa=pa, pr=pr, ta=ta, t_out=t_out, gap=gap, noise=noise, i=i):
+            """Deviation and tolerance of analytic hit j against raycast hit k (world)."""
+            near = gap[np.argmin(np.abs(t_out - ta[j]))] if len(gap) else 0.0
+            tol = tolerance_scale * (near + noise[k]) * world_length[i]
+            return float(np.linalg.norm(linear @ (pa[j] - pr[k]))), tol
+
+        bad = False
+        if len(ta) == len(tr):
+            for j in range(len(ta)):
+                dev, tol = pair(j, j)
+                deviations.append(dev)
+                tolerances.append(tol)
+                if dev <= tol:
+                    result.matched += 1
+                else:
+                    result.out_of_tolerance += 1
+                    bad = True
+        else:
+            free = list(range(len(tr)))
+            for j in range(len(ta)):
+                best = min(free, key=lambda k, j=j: abs(tr[k] - ta[j]), default=None)
+                if best is not None:
+                    dev, tol = pair(j, best)
+                    if dev <= tol:
+                        free.remove(best)
+                        deviations.append(dev)
+                        tolerances.append(tol)
+                        result.matched += 1
+                        continue
+                result.unmatched_analytic += 1
+            result.unmatched_raycast += len(free)
+            bad = True
+        if bad:
+            result.mismatches.append({
+                "line": int(i), "index": int(index[i]) if index is not None else int(i),
+                "analytic_t": [float(x) for x in ta], "raycast_t": [float(x) for x in tr],
+                "exact_t": [float(x) for x in t_out]})
+    result.deviations = np.array(deviations)
+    result.tolerances = np.array(tolerances)
+    if deviations:
+        ratio = result.deviations / np.maximum(result.tolerances, np.finfo(float).tiny)
+        worst = int(np.argmax(result.deviations))
+        result.max_deviation = float(result.deviations[worst])
+        result.tolerance = float(result.tolerances[worst])
+        result.worst_ratio = float(ratio.max())
+    return result
+
+
+def _through_open_rim(cone: Cone, sides: int, o, d, lo, hi) -> np.ndarray:
+    """Lines that pass an open cone's rim plane inside the rim's facet band.
+
+    The nesting argument fails at an open end: there the true surface may be crossed above the
+    rim (no hit) while the polygon is crossed just below it, so such lines are grazing.
+    """
+    rim = np.zeros(len(o), dtype=bool)
+    if cone.capped:
+        return rim
+    g0 = (o - cone.vertex) @ cone.axis
+    g1 = d @ cone.axis
+    for plane in (cone.h_min, cone.height):
+        if plane <= 0 or not math.isfinite(plane):
+            continue
+        with np.errstate(all="ignore"):
+            t = (plane - g0) / g1
+            rel = o + t[:, None] * d - cone.vertex
+            rho = np.linalg.norm(rel - np.outer(rel @ cone.axis, cone.axis), axis=1)
+        radius = plane * cone.slope
+        rim |= ((t >= lo) & (t <= hi) & (rho >= radius * math.cos(math.pi / sides) * (1 - 1e-6))
+                & (rho <= radius * (1 + 1e-6)))
+    return rim
+
+
+def _local_lines(matrix_world: np.ndarray, batch):
+    """A world-space LineBatch in an object's local frame (t is unchanged by affine maps)."""
+    inverse = np.linalg.inv(matrix_world)
+    origins = batch.origins @ inverse[:3, :3].T + inverse[:3, 3]
+    return origins, batch.directions @ inverse[:3, :3].T
+
+
+def proxy_height(cone: Cone, origins, directions, t_min, t_max) -> float:
+    """How far the proxy of an infinite cone must reach for these lines.
+
+    Past every analytic hit (true cone) and every finite end of the lines, and past the point of
+    each line nearest the apex, with a margin, so that the raycast is not limited to where the
+    solver found something.
+    """
+    heights = [cone.h_min]
+    hits = intersect(cone, origins, directions, t_min, t_max)
+    with np.errstate(all="ignore"):
+        heights.extend(((hits.points - cone.vertex) @ cone.axis)[hits.count > 0].ravel())
+        for t in (t_min, t_max):
+            t = np.broadcast_to(t, (len(origins),))
+            finite = np.isfinite(t)
+            ends = origins[finite] + t[finite, None] * directions[finite]
+            heights.extend((ends - cone.vertex) @ cone.axis)
+        rel = origins - cone.vertex
+        near = -np.einsum("ij,ij->i", rel, directions) / np.einsum("ij,ij->i", directions,
+                                                                    directions)
+        heights.extend((rel + near[:, None] * directions) @ cone.axis)
+    heights = np.array(heights, dtype=np.float64)
+    top = float(np.abs(heights[np.isfinite(heights)]).max(initial=1.0))
+    return max(PROXY_MARGIN * top, 2 * cone.h_min + 1.0)
+
+
+def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256,
+                 tolerance_scale: float = 1.0) -> list[PairResult]:
+    """Raycast check of every (SceneCone, LineBatch) pair; hits: addon.solve's HitTable for them
+    (computed here when None). Mesh cones are cast against their own evaluated mesh, the others
+    against a proxy of proxy_sides sides."""
+    import bpy
+
+    from .solve import solve
+
+    table = solve(cones, batches) if hits is None else hits
+    results = []
+    for ci, sc in enumerate(cones):
+        locals_ = [_local_lines(sc.matrix_world, b) for b in batches]
+        if sc.source == "MESH":
+            caster = Caster.from_object(bpy.data.objects[sc.obj_name], depsgraph)
+            sides = sc.sides
+        else:
+            sides = proxy_sides
+            height = None
+            if not math.isfinite(sc.cone.height) and batches:
+                height = proxy_height(
+                    sc.cone, np.vstack([o for o, _ in locals_]), np.vstack([d for _, d in locals_]),
+                    np.concatenate([b.t_min for b in batches]),
+                    np.concatenate([b.t_max for b in batches]))
+            caster = Caster.from_polygons(*proxy_polygons(sc.cone, sides, height or 1.0))
+        inverse = np.linalg.inv(sc.matrix_world)
+        for bi, (batch, (origins, directions)) in enumerate(zip(batches, locals_, strict=True)):
+            ray = caster.cast(origins, directions, batch.t_min, batch.t_max)
+            mine = (table.cone == ci) & (table.batch == bi)
+            rows = _rows(batch.index, table.index[mine])
+            points = table.points[mine] @ inverse[:3, :3].T + inverse[:3, 3]
+            results.append(compare(
+                sc.cone, sides, origins, directions, batch.t_min, batch.t_max, rows, points, ray,
+                matrix=sc.matrix_world, tolerance_scale=tolerance_scale,
+                names=(sc.obj_name, batch.obj_name), index=batch.index))
+    return results
+
+
+def _rows(batch_index: np.ndarray, hit_index: np.ndarray) -> np.ndarray:
+    """Rows of a batch for the edge indices of its hits (each edge appears once per batch)."""
+    order = np.argsort(batch_index, kind="stable")
+    return order[np.searchsorted(batch_index[order], hit_index)]
+
+
+def verify(objects, depsgraph=None, *, proxy_sides: int = 256, tolerance_scale: float = 1.0,
+           **line_options) -> list[PairResult]:
+    """Raycast check of the cones among objects against the line sources among them.
+
+    objects: an iterable of objects, or a bpy Context (then its selected objects and, unless
+    given, its evaluated depsgraph). line_options go to addon.lines.read_lines (edge_mode,
+    empty_mode, empty_axis, evaluated).
+    """
+    from .cones import NotACone, read_cone
+    from .lines import read_lines
+
+    if hasattr(objects, "selected_objects"):
+        depsgraph = depsgraph or objects.evaluated_depsgraph_get()
+        objects = objects.selected_objects
+    if depsgraph is None:
+        import bpy
+
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    cones, others = [], []
+    for obj in objects:
+        try:
+            cones.append(read_cone(obj, depsgraph))
+        except NotACone:
+            others.append(obj)
+    batches, _skipped = read_lines(others, depsgraph, **line_options)
+    return verify_pairs(cones, batches, depsgraph, proxy_sides=proxy_sides,
+                        tolerance_scale=tolerance_scale)

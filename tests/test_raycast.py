@@ -1,0 +1,291 @@
+"""The raycast reference (addon/raycast.py): all hits per line, and the faceting-aware comparison.
+
+Cones are Blender's own Add > Mesh > Cone: apex (0, 0, 1), base of radius 1 at z = -1, ring
+vertex i at (sin phi, cos phi, -1) with phi = 2 pi i / n (the first on +Y).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from addon import raycast  # noqa: E402
+from addon.solver import Cone, Kind, intersect  # noqa: E402
+
+BLENDER_CONE = Cone.from_apex_base((0, 0, 1), (0, 0, -1), 1.0)
+
+
+@pytest.fixture
+def mesh_cone():
+    """Make Add > Mesh > Cone objects in an empty scene: mesh_cone(vertices=8, **options)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+    def make(vertices=8, **options):
+        bpy.ops.mesh.primitive_cone_add(vertices=vertices, **options)
+        obj = bpy.context.object
+        return obj, raycast.Caster.from_object(obj, bpy.context.evaluated_depsgraph_get())
+
+    return make
+
+
+def hits_of(caster, origin, direction, t_min=-math.inf, t_max=math.inf):
+    ray = caster.cast([origin], [direction], t_min, t_max)
+    return ray.t[ray.of(0)]
+
+
+def analytic(cone, origins, directions, t_min=-math.inf, t_max=math.inf):
+    """The solver's hits flattened as compare() takes them: (line per hit, points)."""
+    hits = intersect(cone, origins, directions, t_min, t_max)
+    line = np.repeat(np.arange(len(hits)), hits.count)
+    points = hits.points[np.arange(2)[None, :] < hits.count[:, None]]
+    return line, points
+
+
+def random_lines(n, seed, spread=2.0):
+    rng = np.random.default_rng(seed)
+    # Aim through random points near the cone so that most lines hit it.
+    origins = rng.uniform(-spread, spread, (n, 3)) * [1, 1, 1.5]
+    targets = rng.uniform(-0.8, 0.8, (n, 3))
+    return origins, (targets - origins) * rng.uniform(0.2, 3.0, (n, 1))
+
+
+def test_transversal_line_through_two_side_edges_has_two_hits(mesh_cone):
+    _, caster = mesh_cone(8)
+    # The plane x = 0 holds the generator edges of vertices 0 (+Y) and 4 (-Y); at z = 0 they are
+    # at y = +-0.5: the line crosses exactly through two shared edges.
+    t = hits_of(caster, (0, 3, 0), (0, -1, 0))
+    np.testing.assert_allclose(t, [2.5, 3.5], atol=1e-6)
+
+
+def test_line_through_a_ring_vertex_and_out_through_an_edge_has_two_hits(mesh_cone):
+    _, caster = mesh_cone(8)
+    # Enters at ring vertex 0 (0, 1, -1) (two side faces and the base meet there), leaves through
+    # the -Y generator edge at t = 7/3.
+    t = hits_of(caster, (0, 2, -2), (0, -1, 1))
+    np.testing.assert_allclose(t, [1.0, 7 / 3], atol=1e-6)
+
+
+@pytest.mark.parametrize("sides", [8, 512])
+def test_axis_through_base_centre_and_apex_has_two_hits(mesh_cone, sides):
+    # The apex is shared by every side face, the base centre by the fan of the triangulated n-gon.
+    _, caster = mesh_cone(sides)
+    np.testing.assert_allclose(hits_of(caster, (0, 0, -3), (0, 0, 1)), [2.0, 4.0], atol=1e-6)
+
+
+def test_triangle_fan_base_centre_vertex_is_one_hit(mesh_cone):
+    _, caster = mesh_cone(16, end_fill_type="TRIFAN")
+    np.testing.assert_allclose(hits_of(caster, (0, 0, -2), (0, 0, 0.5)), [2.0, 6.0], atol=1e-6)
+
+
+def test_line_along_a_side_face_reports_at_most_its_two_boundary_points(mesh_cone):
+    _, caster = mesh_cone(8)
+    # The face of ring vertices 0 and 1 and the apex; its plane holds the line through the apex
+    # and the midpoint of its base edge (coplanar triangles do not report a hit themselves).
+    mid = (np.array([0, 1, -1]) + np.array([math.sin(math.pi / 4), math.cos(math.pi / 4), -1])) / 2
+    apex = np.array([0.0, 0.0, 1.0])
+    t = hits_of(caster, apex, mid - apex)
+    assert len(t) <= 2
+    assert all(abs(x) < 1e-5 or abs(x - 1) < 1e-5 for x in t), t
+
+
+def test_line_just_inside_a_side_face_enters_the_base_and_leaves_the_face(mesh_cone):
+    _, caster = mesh_cone(8)
+    mid = (np.array([0, 1, -1]) + np.array([math.sin(math.pi / 4), math.cos(math.pi / 4), -1])) / 2
+    apex = np.array([0.0, 0.0, 1.0])
+    inward = -mid * 1e-4 * [1, 1, 0]
+    t = hits_of(caster, apex + inward, mid - apex)
+    assert len(t) == 2
+    assert abs(t[1] - 1) < 1e-3  # through the base just inside its edge
+
+
+def test_rays_segments_and_lines_from_inside(mesh_cone):
+    _, caster = mesh_cone(32)
+    inside = (0.1, 0.0, -0.5)
+    # Ray along +X: one exit; the whole line: two; a segment inside: none.
+    assert len(hits_of(caster, inside, (1, 0, 0), 0.0)) == 1
+    assert len(hits_of(caster, inside, (1, 0, 0))) == 2
+    assert len(hits_of(caster, inside, (0.1, 0, 0), 0.0, 1.0)) == 0
+
+
+def test_close_distinct_hits_cutting_a_rim_corner_are_both_kept(mesh_cone):
+    _, caster = mesh_cone(8)
+    # Down through the side just inside the rim, out through the base: 1e-4 apart on the line.
+    t = hits_of(caster, (0, 1 - 5e-5, -0.9), (0, 0, -1))
+    assert len(t) == 2
+    assert 0 < t[1] - t[0] < 2e-4
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_t_is_on_the_callers_line_whatever_the_direction_length(mesh_cone, scale):
+    _, caster = mesh_cone(8)
+    np.testing.assert_allclose(hits_of(caster, (0, 3, 0), (0, -scale, 0)),
+                               [2.5 / scale, 3.5 / scale], rtol=1e-6)
+
+
+def test_infinite_line_with_a_far_origin_is_cast_from_the_bounding_sphere(mesh_cone):
+    _, caster = mesh_cone(8)
+    t = hits_of(caster, (0, 1e6, 0), (0, -1, 0))
+    np.testing.assert_allclose(t, [1e6 - 0.5, 1e6 + 0.5], rtol=1e-12)
+    assert len(hits_of(caster, (0, 1e6, 0), (0, 1, 0), 0.0)) == 0  # a ray pointing away
+
+
+def test_invalid_and_missing_lines_have_no_hits_and_keep_their_neighbours(mesh_cone):
+    _, caster = mesh_cone(8)
+    origins = [(0, 3, 0), (math.nan, 0, 0), (0, 3, 0), (5, 5, 5)]
+    directions = [(0, -1, 0), (0, -1, 0), (0, 0, 0), (0, 0, 1)]
+    ray = caster.cast(origins, directions)
+    assert ray.count.tolist() == [2, 0, 0, 0]
+
+
+def test_polygon_arrays_and_the_object_give_the_same_hits(mesh_cone):
+    obj, caster = mesh_cone(16)
+    verts = [v.co[:] for v in obj.data.vertices]
+    polys = [tuple(p.vertices) for p in obj.data.polygons]
+    other = raycast.Caster.from_polygons(verts, polys)
+    origins, directions = random_lines(200, seed=3)
+    a, b = caster.cast(origins, directions), other.cast(origins, directions)
+    assert a.count.tolist() == b.count.tolist()
+    np.testing.assert_allclose(a.t, b.t, atol=1e-6)
+
+
+def test_scaled_object_space_t_matches_world_t(mesh_cone):
+    obj, _ = mesh_cone(8)
+    obj.scale = (2.0, 0.5, 3.0)
+    bpy.context.view_layer.update()
+    caster = raycast.Caster.from_object(obj, bpy.context.evaluated_depsgraph_get())
+    world = np.array(obj.matrix_world)
+    inverse = np.linalg.inv(world)
+    # World line along -Y at z = 0: local z = 0 too, local y-extent of the cone there is +-0.5,
+    # i.e. world y = +-0.25.
+    o_local = inverse[:3, :3] @ [0, 3, 0] + inverse[:3, 3]
+    d_local = inverse[:3, :3] @ [0, -1, 0]
+    np.testing.assert_allclose(hits_of(caster, o_local, d_local), [2.75, 3.25], atol=1e-6)
+
+
+def test_proxy_ring_vertices_lie_on_the_cone_and_infinite_proxies_stay_open():
+    cone = Cone((1, 2, 3), (0.3, -1, 0.2), 0.4)
+    verts, polys = raycast.proxy_polygons(cone, 64, height=5.0)
+    rel = verts - cone.vertex
+    h = rel @ cone.axis
+    rho = np.linalg.norm(rel - h[:, None] * cone.axis, axis=1)
+    np.testing.assert_allclose(rho, h * math.tan(0.4), atol=1e-12)
+    assert len(polys) == 64 and all(len(p) == 3 for p in polys)  # no cap at the cut-off height
+    frustum = Cone((0, 0, 0), (0, 0, 1), 0.5, height=2.0, h_min=1.0, capped=True)
+    _, polys = raycast.proxy_polygons(frustum, 12)
+    assert sorted(len(p) for p in polys)[-2:] == [12, 12]  # both caps
+
+
+def test_proxy_caster_creates_no_datablocks():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    before = len(bpy.data.meshes), len(bpy.data.objects)
+    caster = raycast.Caster.from_polygons(*raycast.proxy_polygons(BLENDER_CONE, 256))
+    assert len(hits_of(caster, (0, 3, 0), (0, -1, 0))) == 2
+    assert (len(bpy.data.meshes), len(bpy.data.objects)) == before
+
+
+# --- The comparison ---------------------------------------------------------------------------
+
+
+def compared(caster, sides, origins, directions, line, points, cone=BLENDER_CONE, **kw):
+    ray = caster.cast(origins, directions)
+    return raycast.compare(cone, sides, origins, directions, -math.inf, math.inf, line, points,
+                           ray, **kw)
+
+
+@pytest.mark.parametrize("sides", [8, 32, 512])
+def test_solver_hits_agree_with_the_raycast_on_random_lines(mesh_cone, sides):
+    _, caster = mesh_cone(sides)
+    origins, directions = random_lines(400, seed=sides)
+    result = compared(caster, sides, origins, directions, *analytic(BLENDER_CONE, origins,
+                                                                    directions))
+    assert result.ok, result.mismatches[:3]
+    assert result.matched > 400  # most lines cross, twice
+    assert result.grazing < 40
+    assert result.max_deviation <= result.tolerance
+
+
+def test_moving_one_analytic_point_by_1e_3_fails(mesh_cone):
+    _, caster = mesh_cone(512)
+    origins, directions = random_lines(200, seed=7)
+    line, points = analytic(BLENDER_CONE, origins, directions)
+    assert compared(caster, 512, origins, directions, line, points).ok
+    for shift in ([1e-3, 0, 0], [0, 0, -1e-3]):
+        moved = points.copy()
+        moved[17] += shift
+        result = compared(caster, 512, origins, directions, line, moved)
+        assert not result.ok
+        assert result.out_of_tolerance == 1
+        assert result.max_deviation == pytest.approx(1e-3, rel=0.05)
+
+
+def test_dropping_one_analytic_hit_fails(mesh_cone):
+    _, caster = mesh_cone(512)
+    origins, directions = random_lines(200, seed=8)
+    line, points = analytic(BLENDER_CONE, origins, directions)
+    result = compared(caster, 512, origins, directions, np.delete(line, 10),
+                      np.delete(points, 10, axis=0))
+    assert not result.ok
+    assert (result.unmatched_raycast, result.unmatched_analytic) == (1, 0)
+    assert result.mismatches[0]["line"] == line[10]
+
+
+def test_an_extra_analytic_hit_fails(mesh_cone):
+    _, caster = mesh_cone(64)
+    origins, directions = random_lines(50, seed=9)
+    line, points = analytic(BLENDER_CONE, origins, directions)
+    extra = origins[line[0]] + 0.123 * directions[line[0]]
+    result = compared(caster, 64, origins, directions, np.append(line, line[0]),
+                      np.vstack([points, extra]))
+    assert not result.ok and result.unmatched_analytic == 1
+
+
+def test_tangent_generator_and_cap_plane_lines_are_grazing_not_failures(mesh_cone):
+    _, caster = mesh_cone(32)
+    # Tangent to the side at height h = 1 (z = 0), perpendicular to the axis; along a generator
+    # through ring vertex 0; in the base plane across the disk.
+    origins = np.array([[-2.0, 0.5, 0.0], [0.0, 0.0, 1.0], [-2.0, 0.1, -1.0]])
+    directions = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -2.0], [1.0, 0.0, 0.0]])
+    kinds = intersect(BLENDER_CONE, origins, directions).kind
+    assert kinds.tolist() == [Kind.TANGENT, Kind.SEGMENT, Kind.SEGMENT]
+    result = compared(caster, 32, origins, directions, *analytic(BLENDER_CONE, origins,
+                                                                 directions))
+    assert result.ok and result.grazing == 3 and result.matched == 0
+
+
+def test_line_inside_the_facet_gap_is_grazing(mesh_cone):
+    # Perpendicular to the axis at z = 0 (true radius 0.5) and passing 0.4995 from it: the
+    # true cone is crossed twice, the 32-gon (inner radius 0.5 cos(pi/32) = 0.4976) is missed.
+    _, caster = mesh_cone(32)
+    origins, directions = np.array([[-2.0, 0.4995, 0.0]]), np.array([[1.0, 0.0, 0.0]])
+    line, points = analytic(BLENDER_CONE, origins, directions)
+    assert len(line) == 2
+    result = compared(caster, 32, origins, directions, line, points)
+    assert result.ok and result.grazing == 1
+
+
+def test_cap_hits_have_only_float_noise_as_tolerance(mesh_cone):
+    _, caster = mesh_cone(8)
+    origins, directions = np.array([[0.1, 0.2, -3.0]]), np.array([[0.0, 0.0, 1.0]])
+    result = compared(caster, 8, origins, directions, *analytic(BLENDER_CONE, origins, directions))
+    assert result.ok and result.matched == 2
+    assert result.tolerances[0] < 1e-4 < result.tolerances[1]  # the base cap, then a side
+
+
+def test_tolerance_scale_tightens_the_comparison(mesh_cone):
+    _, caster = mesh_cone(16)
+    origins, directions = random_lines(200, seed=11)
+    line, points = analytic(BLENDER_CONE, origins, directions)
+    assert compared(caster, 16, origins, directions, line, points).ok
+    assert not compared(caster, 16, origins, directions, line, points, tolerance_scale=0.1).ok
+
+
+def test_world_lengths_follow_the_object_matrix(mesh_cone):
+    _, caster = mesh_cone(64)
+    origins, directions = random_lines(100, seed=12)
+    line, points = analytic(BLENDER_CONE, origins, directions)
+    plain = compared(caster, 64, origins, directions, line, points)
+    doubled = compared(caster, 64, origins, directions, line, points, matrix=np.diag([2, 2, 2, 1]))
+    np.testing.assert_allclose(doubled.deviations, 2 * plain.deviations, rtol=1e-9)
+    np.testing.assert_allclose(doubled.tolerances, 2 * plain.tolerances, rtol=1e-9)
