@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from enum import IntEnum
 
@@ -64,13 +65,15 @@ import numpy as np
 __all__ = ["Cone", "Hits", "Kind", "intersect"]
 
 _EPS = float(np.finfo(np.float64).eps)
+_E_D = 4.0 * _EPS  # error of a unit direction's frame coordinates: a few ulps
 # Every error bound below is a first-order estimate; this factor covers what first order leaves
 # out (constants of the arithmetic, inputs that are the result of a few float operations, e.g. a
 # tangent line built with sin/cos and a rotation) without reaching real near-degenerate geometry.
 _SAFETY = 32.0
-# Rows per chunk: the ~50 temporaries of a chunk stay inside the L2 cache, and the workspace is
-# bounded (a few MB per thread) whatever the number of lines.
-_CHUNK = 8192
+# Rows per chunk: large enough that numpy's per-call overhead (and the GIL it holds meanwhile)
+# is small against the work, small enough that the workspace stays bounded (~20 MB per thread)
+# whatever the number of lines.
+_CHUNK = 32768
 
 
 class Kind(IntEnum):
@@ -112,7 +115,8 @@ class Cone:
     finite height) belong to the surface, i.e. the cone is a closed solid.
     """
 
-    __slots__ = ("_frame", "angle", "axis", "capped", "h_min", "height", "slope", "vertex")
+    __slots__ = ("_frame", "_perm", "_signs", "_sphere", "_vertex_frame", "_vertex_size", "angle",
+                 "axis", "capped", "h_min", "height", "slope", "vertex")
 
     def __init__(self, vertex, axis, angle, height=math.inf, h_min=0.0, capped=True):
         vertex = _vector(vertex, "vertex")
@@ -142,8 +146,21 @@ class Cone:
         self.height = height
         self.h_min = h_min
         self.capped = bool(capped)
-        self._frame = _frame(axis)
-        for arr in (self.vertex, self.axis, self._frame):
+        self._frame = frame = _frame(axis)
+        # A frame of signed unit vectors (axis along a coordinate axis) is a permutation.
+        self._perm = self._signs = None
+        if np.count_nonzero(frame) == 3 and (np.abs(frame).max(axis=1) == 1.0).all():
+            self._perm = np.abs(frame).argmax(axis=1)
+            self._signs = frame[np.arange(3), self._perm]
+        self._vertex_frame = frame @ vertex
+        self._vertex_size = float(np.abs(self._vertex_frame).sum())
+        self._sphere = None
+        if math.isfinite(height):
+            # The smallest sphere about the axis through both rims (or the base rim alone).
+            k2 = self.slope * self.slope
+            centre = min((1.0 + k2) * (height + h_min) / 2.0, height)
+            self._sphere = (centre, math.sqrt(k2 * height * height + (height - centre) ** 2))
+        for arr in (self.vertex, self.axis, self._frame, self._vertex_frame):
             arr.flags.writeable = False
 
     @classmethod
@@ -243,7 +260,7 @@ def _range(value, n: int, name: str) -> np.ndarray:
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a number or an array of N numbers") from exc
     if arr.ndim == 0:
-        return np.full(n, float(arr))
+        return np.broadcast_to(arr, (n,))  # a view: no memory per line
     if arr.shape != (n,):
         raise ValueError(f"{name} must be a scalar or have shape ({n},), got {arr.shape}")
     return arr
@@ -280,21 +297,51 @@ def intersect(cone: Cone, origins, directions, t_min=-math.inf, t_max=math.inf) 
     def run(sl: slice) -> None:
         _solve_chunk(cone, p[sl], d[sl], lo[sl], hi[sl], t[sl], count[sl], kind[sl])
 
-    workers = min(len(chunks), os.cpu_count() or 1)
-    if workers > 1:
+    if len(chunks) > 1 and _WORKERS > 1:
         # numpy releases the GIL inside its loops, so chunks run truly in parallel.
-        with ThreadPoolExecutor(workers) as pool:
-            list(pool.map(run, chunks))
+        list(_pool().map(run, chunks))
     else:
         for sl in chunks:
             run(sl)
     return Hits(t, count, kind, p, d)
 
 
-def _to_frame(frame: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    out = frame[:, 0:1] * rows[:, 0]
+_WORKERS = os.cpu_count() or 1
+_POOL: list[ThreadPoolExecutor] = []
+_POOL_LOCK = threading.Lock()
+
+
+def _pool() -> ThreadPoolExecutor:
+    """One pool for the process: starting threads per call would cost more than small calls."""
+    with _POOL_LOCK:
+        if not _POOL:
+            _POOL.append(ThreadPoolExecutor(_WORKERS, thread_name_prefix="cone-hits"))
+        return _POOL[0]
+
+
+def _to_frame(cone: Cone, rows: np.ndarray) -> np.ndarray:
+    """Rows (n, 3) in the cone's frame, as contiguous rows (3, n).
+
+    Written out rather than a BLAS product, whose rounding depends on the batch size: a line gets
+    the same answer alone or among millions. An axis-aligned cone (the usual case in an object's
+    local space) only permutes and flips coordinates, which is exact and cheap."""
+    out = np.empty((3, len(rows)))
+    if cone._perm is not None:
+        for i in range(3):
+            np.multiply(rows[:, cone._perm[i]], cone._signs[i], out=out[i])
+        return out
+    frame = cone._frame
+    np.multiply(frame[:, 0:1], rows[:, 0], out=out)
     out += frame[:, 1:2] * rows[:, 1]
     out += frame[:, 2:3] * rows[:, 2]
+    return out
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Column-wise dot products of two (3, n) arrays (faster than a reduction over axis 0)."""
+    out = a[0] * b[0]
+    out += a[1] * b[1]
+    out += a[2] * b[2]
     return out
 
 
@@ -303,63 +350,142 @@ def _solve_chunk(cone: Cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> No
         _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind)
 
 
-def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
-    k = cone.slope
-    k2 = k * k
-    frame = cone._frame
-    # Frame coordinates as contiguous rows (3, n). Written out rather than a BLAS product, whose
-    # rounding depends on the batch size: a line gets the same answer alone or among millions.
-    pf = _to_frame(frame, p)
-    df = _to_frame(frame, d)
-    vf = _to_frame(frame, cone.vertex[None, :])[:, 0]
+class _Rows:
+    """The per-line quantities that the second stage needs, for a subset of the lines."""
 
-    big = np.abs(df).max(axis=0)
-    valid = (np.isfinite(pf).all(axis=0) & np.isfinite(df).all(axis=0) & (big > 0.0)
+    __slots__ = ("c0", "c1", "c2", "disc", "dx", "dy", "dz", "e_p", "err0", "err1", "err2",
+                 "err_disc", "length", "m0", "m1", "m2", "s0", "t_hi", "t_lo", "x0", "y0", "z0")
+
+    def take(self, idx) -> _Rows:
+        sub = _Rows()
+        for name in self.__slots__:
+            setattr(sub, name, getattr(self, name)[idx])
+        return sub
+
+
+def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
+    """Stage 1, every line: coefficients, error bounds, and the lines that certainly miss (case
+    1, or a finite cone's bounding sphere). Stage 2 (_finish) solves the others, compacted."""
+    k2 = cone.slope * cone.slope
+    pf = _to_frame(cone, p)
+    df = _to_frame(cone, d)
+    vf = cone._vertex_frame
+
+    norm2 = _dot3(df, df)
+    valid = (np.isfinite(pf).all(axis=0) & np.isfinite(df).all(axis=0)
              & (t_lo <= t_hi))  # also False where either bound is NaN
-    # Normalise with a pre-scale so that direction lengths far from 1 neither under- nor overflow.
-    df /= big
-    norm = np.sqrt((df * df).sum(axis=0))
-    df /= norm
-    length = big * norm
+    extreme = valid & ~((norm2 > 1e-290) & (norm2 < 1e290))
+    big = None
+    if extreme.any():
+        # Direction lengths far from 1: scale by the largest component first, so that the
+        # squared norm neither under- nor overflows (a zero direction becomes NaN: invalid).
+        big = np.abs(df[:, extreme]).max(axis=0)
+        df[:, extreme] /= big
+        norm2[extreme] = _dot3(df[:, extreme], df[:, extreme])
+    valid &= norm2 > 0.0
+    length = np.sqrt(norm2)
+    df /= length
+    if big is not None:
+        length[extreme] *= big
     dx, dy, dz = df
 
     rel = pf - vf[:, None]
-    s0 = -(rel * df).sum(axis=0)
+    s0 = -_dot3(rel, df)
     rel += s0 * df
     rho_d2 = dx * dx + dy * dy
     kdz = k2 * dz
-    c2 = kdz * dz - rho_d2
+    kdzdz = kdz * dz
+    c2 = kdzdz - rho_d2
+    m2 = kdzdz + rho_d2
     # Re-base once more, on the extremum of F (the chord's midpoint, the touch point of a
     # tangent): there c1 = 0 and delta = -c0 c2 has no cancellation left. Near the vertex of a
     # needle cone, delta is ~k^2 of c1^2 at the first base, below rounding for k ~ 1e-9. Lines
     # nearly parallel to a generator keep the first base: their extremum is far away.
     x0, y0, z0 = rel
-    shift = np.where(np.abs(c2) >= 1e-4 * (kdz * dz + rho_d2),
-                     -(kdz * z0 - (dx * x0 + dy * y0)) / c2, 0.0)
+    c1 = kdz * z0 - (dx * x0 + dy * y0)
+    shift = np.where(np.abs(c2) >= 1e-4 * m2, -c1 / c2, 0.0)
     s0 += shift
     rel += shift * df
     x0, y0, z0 = rel
 
     # Input error model: every coordinate is off by a few ulps of the largest magnitude that went
     # into it (the origin, the vertex, the shifts); direction coordinates by a few ulps of 1.
-    e_d = 4.0 * _EPS
-    e_p = 4.0 * _EPS * (np.abs(pf).sum(axis=0) + np.abs(vf).sum() + np.abs(s0) + np.abs(shift))
+    e_p = np.abs(pf[0])
+    e_p += np.abs(pf[1])
+    e_p += np.abs(pf[2])
+    e_p += cone._vertex_size
+    e_p += np.abs(s0)
+    e_p += np.abs(shift)
+    e_p *= 4.0 * _EPS
 
     rho_q2 = x0 * x0 + y0 * y0
-    dot_xy = dx * x0 + dy * y0
-    c1 = kdz * z0 - dot_xy
+    dxx = dx * x0
+    dyy = dy * y0
+    kdz0 = kdz * z0
+    c1 = kdz0 - (dxx + dyy)
     kz0 = k2 * z0
     c0 = kz0 * z0 - rho_q2
+    disc = c1 * c1 - c0 * c2
     # First-order error bounds: the derivative of each coefficient w.r.t. the coordinates times
     # their errors, plus a few ulps of the magnitudes summed in it (m_i), scaled by _SAFETY.
-    m2 = kdz * dz + rho_d2
-    m1 = np.abs(kdz * z0) + np.abs(dx * x0) + np.abs(dy * y0)
+    m1 = np.abs(kdz0) + np.abs(dxx) + np.abs(dyy)
     m0 = kz0 * z0 + rho_q2
     grad_d = k2 * np.abs(dz) + np.sqrt(rho_d2)
     grad_q = np.abs(kz0) + np.sqrt(rho_q2)
-    err2 = _SAFETY * (2.0 * grad_d * e_d + 4.0 * _EPS * m2)
-    err1 = _SAFETY * (grad_d * e_p + grad_q * e_d + 4.0 * _EPS * m1)
+    err2 = _SAFETY * (2.0 * grad_d * _E_D + 4.0 * _EPS * m2)
+    err1 = _SAFETY * (grad_d * e_p + grad_q * _E_D + 4.0 * _EPS * m1)
     err0 = _SAFETY * (2.0 * grad_q * e_p + 4.0 * _EPS * m0)
+    abs_c2 = np.abs(c2)
+    abs_c0 = np.abs(c0)
+    err_disc = (2.0 * np.abs(c1) * err1 + abs_c2 * err0 + abs_c0 * err2
+                + err1 * err1 + err0 * err2
+                + _SAFETY * 4.0 * _EPS * (c1 * c1 + abs_c0 * abs_c2))
+    valid &= np.isfinite(err_disc)
+    # Case 1 (and case 5 needs c1, c0 tests: left to stage 2, it is rare).
+    busy = valid & ((disc >= -err_disc) | (abs_c2 <= err2))
+    if cone._sphere is not None:
+        # Outside the bounding sphere of a finite cone, with a margin far above rounding.
+        centre, radius = cone._sphere
+        gap = z0 - centre
+        along = gap * dz + dxx + dyy  # (q - centre) . d
+        near2 = rho_q2 + gap * gap
+        far2 = near2 - along * along
+        busy &= far2 <= (radius * (1.0 + 1e-6)) ** 2 + 1e3 * e_p * radius + 1e-12 * near2
+
+    out_kind[:] = np.where(valid, Kind.NONE, Kind.INVALID)
+    out_count[:] = 0
+    out_t[:] = np.nan
+    idx = np.flatnonzero(busy)
+    if idx.size == 0:
+        return
+    rows = _Rows()
+    rows.c0, rows.c1, rows.c2, rows.disc = c0, c1, c2, disc
+    rows.dx, rows.dy, rows.dz, rows.x0, rows.y0, rows.z0 = dx, dy, dz, x0, y0, z0
+    rows.e_p, rows.err0, rows.err1, rows.err2, rows.err_disc = e_p, err0, err1, err2, err_disc
+    rows.m0, rows.m1, rows.m2 = m0, m1, m2
+    rows.length, rows.s0, rows.t_lo, rows.t_hi = length, s0, t_lo, t_hi
+    sub = rows.take(idx)
+    kind, res0, res1 = _finish(cone, sub)
+    count = (~np.isnan(res0)).astype(np.int8) + (~np.isnan(res1)).astype(np.int8)
+    # Back to the caller's parameter; hits found within their error of a range end are put on it.
+    out_t[idx, 0] = np.clip((sub.s0 + res0) / sub.length, sub.t_lo, sub.t_hi)
+    out_t[idx, 1] = np.clip((sub.s0 + res1) / sub.length, sub.t_lo, sub.t_hi)
+    out_count[idx] = count
+    out_kind[idx] = kind
+
+
+def _finish(cone: Cone, g: _Rows):
+    """Stage 2: the case table, and the hits, for lines that may meet the cone.
+
+    Returns kind, and the two hit parameters as lengths from each line's base point (NaN where
+    absent)."""
+    k = cone.slope
+    k2 = k * k
+    e_d = _E_D
+    c0, c1, c2, disc = g.c0, g.c1, g.c2, g.disc
+    dx, dy, dz, x0, y0, z0 = g.dx, g.dy, g.dz, g.x0, g.y0, g.z0
+    e_p, err0, err1, err2, err_disc = g.e_p, g.err0, g.err1, g.err2, g.err_disc
+    m0, m1, m2, s0, length = g.m0, g.m1, g.m2, g.s0, g.length
     # An error in the length of a coordinate (used for heights): the point, the heights' own ulps.
     h_scale = cone.h_min + (cone.height if math.isfinite(cone.height) else 0.0)
     err_len = _SAFETY * (e_p + 4.0 * _EPS * (np.abs(z0) + h_scale))
@@ -367,12 +493,6 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
     zero2 = np.abs(c2) <= err2
     zero1 = np.abs(c1) <= err1
     zero0 = np.abs(c0) <= err0
-    disc = c1 * c1 - c0 * c2
-    err_disc = (2.0 * np.abs(c1) * err1 + np.abs(c2) * err0 + np.abs(c0) * err2
-                + err1 * err1 + err0 * err2
-                + _SAFETY * 4.0 * _EPS * (c1 * c1 + np.abs(c0 * c2)))
-    valid &= np.isfinite(c0) & np.isfinite(c1) & np.isfinite(c2) & np.isfinite(err_disc)
-
     generator = zero2 & zero1 & zero0  # case 6
     linear = zero2 & ~zero1  # case 4 (case 5 is zero2 & zero1 & ~zero0: nothing)
     quad = ~zero2
@@ -408,8 +528,8 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
         return (h >= cone.h_min - tol) & (h <= cone.height + tol)
 
     # In range of the line's own t, with the root's error; t-range converted to tau (a length).
-    tau_lo = t_lo * length - s0
-    tau_hi = t_hi * length - s0
+    tau_lo = g.t_lo * length - s0
+    tau_hi = g.t_hi * length - s0
 
     def in_range(tau, e_tau):
         return (tau >= tau_lo - e_tau) & (tau <= tau_hi + e_tau)
@@ -538,15 +658,4 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
         both = hit1 & hit2
         res1[both] = r2[both]
 
-    count = (~np.isnan(res0)).astype(np.int8) + (~np.isnan(res1)).astype(np.int8)
-    # Back to the caller's parameter; hits found within their error of a range end are put on it.
-    t0 = np.clip((s0 + res0) / length, t_lo, t_hi)
-    t1 = np.clip((s0 + res1) / length, t_lo, t_hi)
-    kind[~valid] = Kind.INVALID
-    count[~valid] = 0
-    t0[~valid] = np.nan
-    t1[~valid] = np.nan
-    out_t[:, 0] = t0
-    out_t[:, 1] = t1
-    out_count[:] = count
-    out_kind[:] = kind
+    return kind, res0, res1

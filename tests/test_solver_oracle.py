@@ -185,7 +185,8 @@ def test_t_is_invariant_under_rigid_motions(params):
     moved = Cone(cone.vertex @ rot.T + shift, cone.axis @ rot.T, cone.angle, cone.height,
                  cone.h_min, cone.capped)
     after = intersect(moved, origins @ rot.T + shift, directions @ rot.T)
-    _assert_same_hits(before, after, origins, directions, cone)
+    _assert_same_hits(before, after, origins, directions, cone, moved, origins @ rot.T + shift,
+                      directions @ rot.T)
 
 
 @settings(max_examples=40, deadline=None)
@@ -197,18 +198,25 @@ def test_t_scales_inversely_with_the_direction_length(params, log_scale):
     before = intersect(cone, origins, directions)
     after = intersect(cone, origins, directions * scale)
     after.t *= scale
-    _assert_same_hits(before, after, origins, directions, cone)
+    _assert_same_hits(before, after, origins, directions, cone, cone, origins, directions * scale)
 
 
-def _assert_same_hits(before, after, origins, directions, cone):
-    """Same kinds and t where the oracle calls the case decidable; t to the comparison's
-    tolerance (both runs have their own rounding, so twice it)."""
+def _oracle_rows(cone, origins, directions):
+    return [oracle.solve(cone.vertex, cone.axis, cone.angle, cone.height, cone.h_min,
+                         cone.capped, origins[i], directions[i], -math.inf, math.inf)
+            for i in range(len(origins))]
+
+
+def _assert_same_hits(before, after, origins, directions, cone, moved_cone, moved_origins,
+                      moved_directions):
+    """Same kinds and t where the oracle calls both versions decidable (a move far from the
+    origin costs precision); t to the comparison's tolerance, twice (both runs round)."""
+    exact = _oracle_rows(cone, origins, directions)
+    exact_moved = _oracle_rows(moved_cone, moved_origins, moved_directions)
     for i in range(len(origins)):
-        _, _, near, spreads = oracle.solve(cone.vertex, cone.axis, cone.angle, cone.height,
-                                               cone.h_min, cone.capped, origins[i],
-                                               directions[i], -math.inf, math.inf)
-        if near:
+        if exact[i][2] or exact_moved[i][2]:
             continue
+        spreads = [max(a, b) for a, b in zip(exact[i][3], exact_moved[i][3], strict=True)]
         assert before.kind[i] == after.kind[i], f"row {i} changed kind"
         assert before.count[i] == after.count[i], f"row {i} changed count"
         scale = (np.linalg.norm(origins[i] - cone.vertex) + cone.h_min
