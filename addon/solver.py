@@ -567,35 +567,33 @@ def _finish(cone: Cone, g: _Rows):
         es_lo = es_hi = 0.0
         cap_plane = np.zeros(n, dtype=bool)
 
-    kind = np.zeros(n, dtype=np.int8)
-    res0 = np.full(n, np.nan)
-    res1 = np.full(n, np.nan)
-
     if cone.capped or not (has_top or has_bottom):
         # J: the infinite solid's interval [c_lo, c_hi] (NaN where empty), then the slab.
+        # Case 3 first (nearly every line here), then the rare cases over it.
         neg2 = c2 < 0.0
-        half_lo = np.where(up, 0.0, -inf)  # adding these turns a root into its half-line
-        half_hi = np.where(up, inf, 0.0)
-        lin_up = c1 * dz > 0.0  # the F >= 0 side of a case-4 root runs up the upper nappe
-        lin_lo = np.where(c1 > 0.0, r_lin, -inf)
-        lin_hi = np.where(c1 > 0.0, inf, r_lin)
-        upper_chord = z0 + r_dbl * dz > 0.0  # case 3, c2 < 0: midpoint of the chord
-        touch = z0 + r_dbl * dz >= -(err_len + _SAFETY * np.abs(r_dbl) * e_d
-                                     + np.abs(dz) * e_dbl)
-        c_lo = np.select(
-            [generator, linear & lin_up, two & neg2 & upper_chord, two & ~neg2,
-             double & neg2 & touch, double & ~neg2],
-            [tau_v + half_lo, lin_lo, r1, np.where(up, r2, -inf), r_dbl, r_dbl + half_lo],
-            np.nan)
-        c_hi = np.select(
-            [generator, linear & lin_up, two & neg2 & upper_chord, two & ~neg2,
-             double & neg2 & touch, double & ~neg2],
-            [tau_v + half_hi, lin_hi, r2, np.where(up, inf, r1), r_dbl, r_dbl + half_hi],
-            np.nan)
-        ec_lo = np.select([generator, linear, two & neg2, two], [e_v, e_lin, e_r1, e_r2],
-                          e_dbl)
-        ec_hi = np.select([generator, linear, two & neg2, two], [e_v, e_lin, e_r2, e_r1],
-                          e_dbl)
+        upper_chord = z0 + r_dbl * dz > 0.0  # c2 < 0: the chord's midpoint is on the nappe
+        c_lo = np.where(neg2, np.where(upper_chord, r1, np.nan), np.where(up, r2, -inf))
+        c_hi = np.where(neg2, r2, np.where(up, inf, r1))
+        ec_lo = np.where(neg2 | ~up, e_r1, e_r2)
+        ec_hi = np.where(neg2 | up, e_r2, e_r1)
+        rare = ~two
+        if rare.any():
+            half_lo = np.where(up, 0.0, -inf)  # adding these turns a root into its half-line
+            half_hi = np.where(up, inf, 0.0)
+            lin_up = c1 * dz > 0.0  # the F >= 0 side of a case-4 root runs up the upper nappe
+            touch = z0 + r_dbl * dz >= -(err_len + _SAFETY * np.abs(r_dbl) * e_d
+                                         + np.abs(dz) * e_dbl)
+            cases = [(generator, tau_v + half_lo, tau_v + half_hi, e_v),
+                     (linear & lin_up, np.where(c1 > 0.0, r_lin, -inf),
+                      np.where(c1 > 0.0, inf, r_lin), e_lin),
+                     (double & neg2 & touch, r_dbl, r_dbl, e_dbl),
+                     (double & ~neg2, r_dbl + half_lo, r_dbl + half_hi, e_dbl)]
+            c_lo[rare] = np.nan
+            for mask, lo_, hi_, err_ in cases:
+                np.copyto(c_lo, lo_, where=mask)
+                np.copyto(c_hi, hi_, where=mask)
+                np.copyto(ec_lo, err_, where=mask)
+                np.copyto(ec_hi, err_, where=mask)
         slab_lo = s_lo > c_lo
         j_lo = np.where(slab_lo, s_lo, c_lo)
         e_lo = np.where(slab_lo, es_lo, ec_lo)
@@ -609,29 +607,31 @@ def _finish(cone: Cone, g: _Rows):
         on_surface = solid & ~point & (generator | cap_plane)
         crossing = solid & ~point & ~on_surface
 
-        mid = 0.5 * (j_lo + j_hi)
-        touch_hit = point & in_range(mid, e_j)
-        kind[touch_hit] = Kind.TANGENT
-        res0[touch_hit] = mid[touch_hit]
-
-        a = np.maximum(j_lo, tau_lo)
-        b = np.minimum(j_hi, tau_hi)
-        seg_hit = on_surface & (b >= a - e_j)
-        seg_point = seg_hit & (b - a <= e_j)
-        kind[seg_hit] = np.where(seg_point[seg_hit], Kind.CROSSING, Kind.SEGMENT)
-        res0[seg_hit] = a[seg_hit]
-        res1[seg_hit & ~seg_point] = b[seg_hit & ~seg_point]
-
         hit_lo = crossing & np.isfinite(j_lo) & in_range(j_lo, e_lo)
         hit_hi = crossing & np.isfinite(j_hi) & in_range(j_hi, e_hi)
-        first = np.where(hit_lo, j_lo, j_hi)
-        any_hit = hit_lo | hit_hi
-        kind[any_hit] = Kind.CROSSING
-        res0[any_hit] = first[any_hit]
-        both = hit_lo & hit_hi
-        res1[both] = j_hi[both]
+        kind = np.where(hit_lo | hit_hi, np.int8(Kind.CROSSING), np.int8(Kind.NONE))
+        res0 = np.where(hit_lo, j_lo, np.where(hit_hi, j_hi, np.nan))
+        res1 = np.where(hit_lo & hit_hi, j_hi, np.nan)
+
+        special = point | on_surface
+        if special.any():
+            mid = 0.5 * (j_lo + j_hi)
+            touch_hit = point & in_range(mid, e_j)
+            kind[touch_hit] = Kind.TANGENT
+            res0[touch_hit] = mid[touch_hit]
+
+            a = np.maximum(j_lo, tau_lo)
+            b = np.minimum(j_hi, tau_hi)
+            seg_hit = on_surface & (b >= a - e_j)
+            seg_point = seg_hit & (b - a <= e_j)
+            kind[seg_hit] = np.where(seg_point[seg_hit], Kind.CROSSING, Kind.SEGMENT)
+            res0[seg_hit] = a[seg_hit]
+            res1[seg_hit & ~seg_point] = b[seg_hit & ~seg_point]
     else:
         # Open finite cone: roots on the lateral surface with their height in range.
+        kind = np.zeros(n, dtype=np.int8)
+        res0 = np.full(n, np.nan)
+        res1 = np.full(n, np.nan)
         a = np.maximum(tau_v + np.where(up, 0.0, -inf), s_lo)  # case 6: generator & slab
         b = np.minimum(tau_v + np.where(up, inf, 0.0), s_hi)
         a = np.maximum(a, tau_lo)
