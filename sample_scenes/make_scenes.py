@@ -1,10 +1,14 @@
 """Write the sample scenes (small .blend files) into this folder, deterministically.
 
-    python sample_scenes/make_scenes.py [--out DIR] [--render OUT.png]
-    blender --background --factory-startup --python sample_scenes/make_scenes.py -- [same options]
+    blender --background --factory-startup --python sample_scenes/make_scenes.py -- [options]
+    python sample_scenes/make_scenes.py [options]
 
-(python: one with the bpy module, e.g. ~/.cache/cone-hits/bpy-4.5/bin/python.) Every run builds
-the same scenes from a factory-empty file and saves them uncompressed:
+The sample files are written by the OLDEST supported Blender, Debian's 3.4.1 (/usr/bin/blender):
+every Blender reads files from older versions, but an older one cannot read (3.4 segfaults on)
+files from a newer one. So any other Blender, or a Python with the bpy module (e.g.
+~/.cache/cone-hits/bpy-4.5/bin/python), refuses to write into sample_scenes/ and only writes
+elsewhere, with --output-dir DIR (for experiments, tests and --render). Every run builds the
+same scenes from a factory-empty file and saves them uncompressed:
 
   stage.blend              three spot lights over a stage, laser beams (edges of "Lasers"), a
                            mesh cone "Pylon" (32 sides)
@@ -16,7 +20,13 @@ the same scenes from a factory-empty file and saves them uncompressed:
                            ("Rails") and pointer empties aimed through each of them
   frustum_open_cone.blend  a capped frustum and an open cone (base not filled), pointer empties
 
---render OUT.png renders stage.blend with its hits (Workbench, headless) for the README.
+--render OUT.png renders stage.blend with its hits (Workbench, headless) for the README; with
+--no-build it renders the stage.blend already in --output-dir (default: this folder) and writes
+nothing else, so any Blender or bpy can make the picture from the stored 3.4 file:
+
+    blender --background --factory-startup --python sample_scenes/make_scenes.py
+    ~/.cache/cone-hits/bpy-4.5/bin/python sample_scenes/make_scenes.py --no-build \\
+        --render sample_scenes/stage.png
 
 Expected results. Each scene stores what the checker must find:
 
@@ -54,6 +64,8 @@ sys.path.insert(0, str(HERE.parent))  # the repository root, for addon.solver (c
 from addon.solver import Cone, intersect  # noqa: E402
 
 EXPECTED_KEY = "cone_hits_expected"
+# The Blender (major, minor) that writes the files in this folder: the oldest one supported.
+SAMPLE_BLENDER = (3, 4)
 # The canonical cone of Add > Mesh > Cone (radius 1, depth 2): apex (0, 0, 1), base at z = -1.
 CANONICAL = Cone.from_apex_base((0, 0, 1), (0, 0, -1), 1.0)
 
@@ -332,7 +344,22 @@ def frustum_open_cone(out):
 SCENES = [stage, degenerate_cases, transformed_cones, frustum_open_cone]
 
 
+def refusal(out: pathlib.Path, version: tuple[int, ...]) -> str | None:
+    """Why a Blender of this version may not write the scenes into out (None: it may)."""
+    if pathlib.Path(out).resolve() != HERE or tuple(version[:2]) == SAMPLE_BLENDER:
+        return None
+    have, want = ".".join(map(str, version[:3])), ".".join(map(str, SAMPLE_BLENDER))
+    return (f"make_scenes.py: refusing to write the sample scenes into {HERE} with Blender "
+            f"{have}.\n  They are written by Blender {want}, the oldest supported one: a newer "
+            f"Blender's files crash Blender {want} (every Blender reads older files). Use\n"
+            f"    /usr/bin/blender --background --factory-startup --python {__file__}\n"
+            f"  or pass --output-dir DIR (any other folder) for experiments and --render.")
+
+
 def build(out: pathlib.Path) -> list[pathlib.Path]:
+    reason = refusal(out, bpy.app.version)
+    if reason:
+        raise SystemExit(reason)
     out.mkdir(parents=True, exist_ok=True)
     return [make(out) for make in SCENES]
 
@@ -396,6 +423,10 @@ def render(blend: pathlib.Path, png: pathlib.Path, size=(640, 360)) -> None:
     camera.rotation_euler = (math.radians(72), 0, 0)
     scene.camera = camera
     scene.render.engine = "BLENDER_WORKBENCH"
+    # The file's colour management comes from the Blender that wrote it (3.4: Filmic). Render
+    # with a factory scene's view transform of this Blender, as the picture always was: AgX
+    # from Blender 4.0 on (3.4 has no AgX; its default is Filmic).
+    scene.view_settings.view_transform = "AgX" if bpy.app.version >= (4, 0, 0) else "Filmic"
     shading = scene.display.shading
     shading.color_type = "OBJECT"
     shading.light = "STUDIO"
@@ -406,23 +437,37 @@ def render(blend: pathlib.Path, png: pathlib.Path, size=(640, 360)) -> None:
     scene.render.image_settings.color_mode = "RGB"
     scene.render.image_settings.compression = 100
     scene.render.filepath = str(png)
+    # No metadata (date, render time, the .blend's absolute path): the same pixels, same bytes.
+    for name in dir(scene.render):
+        if name.startswith("use_stamp_"):
+            setattr(scene.render, name, False)
     bpy.ops.render.render(write_still=True)
 
 
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=pathlib.Path, default=HERE,
-                        help="folder for the .blend files")
+    parser.add_argument("--output-dir", "--out", dest="out", type=pathlib.Path, default=HERE,
+                        metavar="DIR",
+                        help="folder for the .blend files (default: this folder, which only "
+                             f"Blender {'.'.join(map(str, SAMPLE_BLENDER))} may write)")
     parser.add_argument("--render", type=pathlib.Path, metavar="OUT.png",
                         help="also render stage.blend with its markers to this PNG")
+    parser.add_argument("--no-build", action="store_true",
+                        help="write no .blend: only render (--render) the stage.blend already "
+                             "in --output-dir")
     args = parser.parse_args(argv)
-    paths = build(args.out)
-    for path in paths:
-        print(f"wrote {path}")
+    if args.no_build and not args.render:
+        parser.error("--no-build only makes sense with --render")
+    if not args.no_build:
+        for path in build(args.out):
+            print(f"wrote {path}")
     if args.render:
         render(args.out / "stage.blend", args.render.resolve())
         print(f"rendered {args.render}")
 
 
 if __name__ == "__main__":
-    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
+    if bpy.app.binary_path:  # a Blender binary keeps its own arguments; ours follow "--"
+        main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else [])
+    else:  # a Python with the bpy module (whose binary_path is empty)
+        main(sys.argv[1:])
