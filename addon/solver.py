@@ -55,9 +55,6 @@ the lateral surface only: the hits are the roots whose height is in range.
 from __future__ import annotations
 
 import math
-import os
-import threading
-from concurrent.futures import ThreadPoolExecutor
 from enum import IntEnum
 
 import numpy as np
@@ -70,10 +67,11 @@ _E_D = 4.0 * _EPS  # error of a unit direction's frame coordinates: a few ulps
 # out (constants of the arithmetic, inputs that are the result of a few float operations, e.g. a
 # tangent line built with sin/cos and a rotation) without reaching real near-degenerate geometry.
 _SAFETY = 32.0
-# Rows per chunk: large enough that numpy's per-call overhead (and the GIL it holds meanwhile)
-# is small against the work, small enough that the workspace stays bounded (~20 MB per thread)
-# whatever the number of lines.
-_CHUNK = 32768
+# Rows per chunk: large enough that numpy's per-call overhead is small against the work, small
+# enough that the temporaries stay in the L2 cache and the workspace is bounded (~10 MB)
+# whatever the number of lines. (Threads over chunks were measured too: with ~300 short numpy
+# calls per chunk they contend for the GIL and gained nothing on this 2-core machine.)
+_CHUNK = 16384
 
 
 class Kind(IntEnum):
@@ -292,31 +290,11 @@ def intersect(cone: Cone, origins, directions, t_min=-math.inf, t_max=math.inf) 
     t = np.full((n, 2), np.nan)
     count = np.zeros(n, dtype=np.int8)
     kind = np.zeros(n, dtype=np.int8)
-    chunks = [slice(s, min(s + _CHUNK, n)) for s in range(0, n, _CHUNK)]
-
-    def run(sl: slice) -> None:
-        _solve_chunk(cone, p[sl], d[sl], lo[sl], hi[sl], t[sl], count[sl], kind[sl])
-
-    if len(chunks) > 1 and _WORKERS > 1:
-        # numpy releases the GIL inside its loops, so chunks run truly in parallel.
-        list(_pool().map(run, chunks))
-    else:
-        for sl in chunks:
-            run(sl)
+    with np.errstate(all="ignore"):
+        for start in range(0, n, _CHUNK):
+            sl = slice(start, start + _CHUNK)
+            _solve(cone, p[sl], d[sl], lo[sl], hi[sl], t[sl], count[sl], kind[sl])
     return Hits(t, count, kind, p, d)
-
-
-_WORKERS = os.cpu_count() or 1
-_POOL: list[ThreadPoolExecutor] = []
-_POOL_LOCK = threading.Lock()
-
-
-def _pool() -> ThreadPoolExecutor:
-    """One pool for the process: starting threads per call would cost more than small calls."""
-    with _POOL_LOCK:
-        if not _POOL:
-            _POOL.append(ThreadPoolExecutor(_WORKERS, thread_name_prefix="cone-hits"))
-        return _POOL[0]
 
 
 def _to_frame(cone: Cone, rows: np.ndarray) -> np.ndarray:
@@ -343,11 +321,6 @@ def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out += a[1] * b[1]
     out += a[2] * b[2]
     return out
-
-
-def _solve_chunk(cone: Cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
-    with np.errstate(all="ignore"):
-        _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind)
 
 
 class _Rows:

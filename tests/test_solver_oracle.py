@@ -232,7 +232,7 @@ def _assert_same_hits(before, after, origins, directions, cone, moved_cone, move
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_chunked_and_threaded_solve_equals_row_by_row(seed):
+def test_chunked_solve_equals_row_by_row(seed):
     rng = np.random.default_rng(seed)
     cone = Cone(_unit(rng), _unit(rng), 0.4, 3.0, 0.5, bool(seed % 2))
     origins, directions, t_min, t_max = make_lines(rng, cone, 20000)
