@@ -326,8 +326,8 @@ def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class _Rows:
     """The per-line quantities that the second stage needs, for a subset of the lines."""
 
-    __slots__ = ("c0", "c1", "c2", "disc", "dx", "dy", "dz", "e_p", "err0", "err1", "err2",
-                 "err_disc", "length", "m0", "m1", "m2", "s0", "t_hi", "t_lo", "x0", "y0", "z0")
+    __slots__ = ("c0", "c1", "c2", "disc", "dz", "e_p", "err0", "err1", "err2", "err_disc",
+                 "length", "m0", "m1", "m2", "s0", "t_hi", "t_lo", "z0")
 
     def take(self, idx) -> _Rows:
         sub = _Rows()
@@ -362,7 +362,15 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
         length[extreme] *= big
     dx, dy, dz = df
 
-    rel = pf - vf[:, None]
+    # Input error model: every coordinate is off by a few ulps of the largest magnitude that went
+    # into it (the origin, the vertex, the shifts); direction coordinates by a few ulps of 1.
+    e_p = np.abs(pf[0])
+    e_p += np.abs(pf[1])
+    e_p += np.abs(pf[2])
+    e_p += cone._vertex_size
+
+    rel = pf  # pf is not needed any more: work in place
+    rel -= vf[:, None]
     s0 = -_dot3(rel, df)
     rel += s0 * df
     rho_d2 = dx * dx + dy * dy
@@ -381,12 +389,6 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
     rel += shift * df
     x0, y0, z0 = rel
 
-    # Input error model: every coordinate is off by a few ulps of the largest magnitude that went
-    # into it (the origin, the vertex, the shifts); direction coordinates by a few ulps of 1.
-    e_p = np.abs(pf[0])
-    e_p += np.abs(pf[1])
-    e_p += np.abs(pf[2])
-    e_p += cone._vertex_size
     e_p += np.abs(s0)
     e_p += np.abs(shift)
     e_p *= 4.0 * _EPS
@@ -433,7 +435,7 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
         return
     rows = _Rows()
     rows.c0, rows.c1, rows.c2, rows.disc = c0, c1, c2, disc
-    rows.dx, rows.dy, rows.dz, rows.x0, rows.y0, rows.z0 = dx, dy, dz, x0, y0, z0
+    rows.dz, rows.z0 = dz, z0
     rows.e_p, rows.err0, rows.err1, rows.err2, rows.err_disc = e_p, err0, err1, err2, err_disc
     rows.m0, rows.m1, rows.m2 = m0, m1, m2
     rows.length, rows.s0, rows.t_lo, rows.t_hi = length, s0, t_lo, t_hi
@@ -456,7 +458,7 @@ def _finish(cone: Cone, g: _Rows):
     k2 = k * k
     e_d = _E_D
     c0, c1, c2, disc = g.c0, g.c1, g.c2, g.disc
-    dx, dy, dz, x0, y0, z0 = g.dx, g.dy, g.dz, g.x0, g.y0, g.z0
+    dz, z0 = g.dz, g.z0
     e_p, err0, err1, err2, err_disc = g.e_p, g.err0, g.err1, g.err2, g.err_disc
     m0, m1, m2, s0, length = g.m0, g.m1, g.m2, g.s0, g.length
     # An error in the length of a coordinate (used for heights): the point, the heights' own ulps.
@@ -474,14 +476,16 @@ def _finish(cone: Cone, g: _Rows):
     # (c2 > 0 with delta < 0 cannot happen exactly: such a line crosses from nappe to nappe, so
     # it passes the vertex; a negative delta there is rounding, and the vertex root is the answer.)
 
+    grad_scale = 2.0 * k * math.sqrt(1.0 + k2)
+
     def err_f(tau):
-        """Error bound of F at the point X(tau) of the surface: the inputs' errors act through
-        the gradient of F there, which vanishes at the vertex, so a root near the vertex stays
-        on its nappe; the coefficients' own rounding acts through their sizes."""
-        grad = 2.0 * np.sqrt(k2 * k2 * (z0 + tau * dz) ** 2 + (x0 + tau * dx) ** 2
-                             + (y0 + tau * dy) ** 2)
-        return _SAFETY * (grad * (e_p + np.abs(tau) * e_d)
-                          + 4.0 * _EPS * (m0 + 2.0 * np.abs(tau) * m1 + tau * tau * m2))
+        """Error bound of F at the root X(tau): the inputs' errors act through the gradient of
+        F there, |grad F| = 2 k sqrt(1 + k^2) |h| on the surface, which vanishes at the vertex,
+        so a root near the vertex stays on its nappe; the coefficients' own rounding acts
+        through their sizes."""
+        abs_tau = np.abs(tau)
+        return _SAFETY * (grad_scale * np.abs(z0 + tau * dz) * (e_p + abs_tau * e_d)
+                          + 4.0 * _EPS * (m0 + abs_tau * (2.0 * m1 + abs_tau * m2)))
 
     sq = np.sqrt(np.where(two, disc, 0.0))
     qq = -(c1 + np.copysign(sq, c1))
@@ -492,7 +496,7 @@ def _finish(cone: Cone, g: _Rows):
     e_r1 = err_f(r1) / (2.0 * sq)
     e_r2 = err_f(r2) / (2.0 * sq)
     e_dbl = (err1 + np.abs(r_dbl) * err2) / np.abs(c2)
-    e_lin = err_f(r_lin) / (2.0 * np.abs(c1))
+    e_lin = err_f(r_lin) / (2.0 * np.abs(c1)) if linear.any() else np.zeros_like(c1)
 
     def height_ok(tau, e_tau):
         """Whether h(tau) is in [h_min, height], within the error of h and of tau itself."""
