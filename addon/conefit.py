@@ -1,0 +1,224 @@
+"""Recognise a right circular cone or frustum in mesh vertices (pure numpy, no bpy).
+
+What Add › Mesh › Cone makes, in any orientation (Ctrl+A bakes rotation, scale and location
+into the vertices), is: one or two rings of n >= 3 vertices, each a regular n-gon in a plane
+across the axis, the two aligned vertex for vertex, plus up to three vertices ON the axis (the
+apex when one radius is 0, and a centre per base for end_fill_type TRIFAN). So:
+
+1. The centroid of all vertices lies on the axis (a regular polygon's centroid is its centre).
+2. The axis direction is an eigenvector of the vertices' covariance (the set is symmetric
+   under rotation by 2π/n about the axis, so the covariance is too). When the covariance is
+   isotropic any direction is an eigenvector; then a ring's plane normal is tried as well: ring
+   vertices share their distance from the centroid, so each equal-distance group is a ring
+   candidate.
+3. For a candidate axis every vertex is either on the axis or on a ring: the rings are checked
+   for being planar, circular, regular and aligned, within a tolerance made for 32-bit vertex
+   storage (a few float32 ulps of the coordinates) yet far below real deformation.
+4. The cone is then measured from the ring centres and the apex (float64 means of float32 data).
+
+The polygon is inscribed: the cone's base radius is the ring's circumradius.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# float32 keeps ~6e-8 of each coordinate; applied transforms add a few roundings. 4e-6 of
+# (size + distance from the origin) is ~30 ulps, far below a deformation of 1e-3 of the size.
+RELATIVE_TOLERANCE = 4e-6
+# More sides than this is no modelling cone; rejecting early keeps big line meshes cheap.
+MAX_VERTICES = 2 * 65536 + 2
+
+
+class NotACone(Exception):
+    """The object is not a cone; str(exc) says why."""
+
+
+class BadCone(NotACone):
+    """The object is a cone the add-on cannot use (flat spot, singular transform...)."""
+
+
+@dataclass
+class ConeFit:
+    vertex: np.ndarray  # apex, local space (beyond the small ring for a frustum)
+    axis: np.ndarray  # unit, from the apex into the cone
+    angle: float  # half-angle, radians
+    height: float  # apex to the large base
+    h_min: float  # apex to the small base (0 for a full cone)
+    radius: float  # large base radius (circumradius of its ring)
+    sides: int
+    capped: bool
+
+
+def _clusters(values, tol):
+    """Labels grouping sorted-adjacent values closer than tol (1-D single linkage)."""
+    order = np.argsort(values, kind="stable")
+    breaks = np.diff(values[order]) > tol
+    labels = np.empty(len(values), dtype=np.int64)
+    labels[order] = np.concatenate(([0], np.cumsum(breaks)))
+    return labels
+
+
+def _candidate_axes(d, tol):
+    """Unit directions worth trying as the axis, the most likely first."""
+    w, vecs = np.linalg.eigh(d.T @ d)
+    # The axis eigenvalue is the one apart from the (equal) pair.
+    if w[1] - w[0] >= w[2] - w[1]:
+        candidates = [vecs[:, 0], vecs[:, 2], vecs[:, 1]]
+    else:
+        candidates = [vecs[:, 2], vecs[:, 0], vecs[:, 1]]
+    dist = np.linalg.norm(d, axis=1)
+    labels = _clusters(dist, tol)
+    for label in range(labels.max() + 1):
+        group = d[labels == label]
+        if len(group) >= 3:
+            centred = group - group.mean(axis=0)
+            candidates.append(np.linalg.svd(centred, full_matrices=False)[2][-1])
+    return candidates
+
+
+def _ring_angles(radial, axis):
+    e1 = np.cross(axis, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 0.5:
+        e1 = np.cross(axis, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    return np.arctan2(radial @ e2, radial @ e1)
+
+
+def _check_ring(h, rho, phi, tol):
+    """Raise unless the ring is planar, circular and a regular polygon; return its phase."""
+    n = len(h)
+    if n < 3:
+        raise NotACone("a ring has fewer than 3 vertices")
+    if np.ptp(h) > tol:
+        raise NotACone("a ring is not planar")
+    radius = rho.mean()
+    if np.abs(rho - radius).max() > tol:
+        raise NotACone("a ring is not circular")
+    steps = np.diff(np.sort(phi), append=np.sort(phi)[0] + 2 * np.pi)
+    if np.abs(steps - 2 * np.pi / n).max() * radius > tol:
+        raise NotACone("a ring is not a regular polygon")
+    return np.exp(1j * n * phi).mean()
+
+
+def _fit_axis(v, c, axis, tol):
+    """The cone structure for one candidate axis: (rings, axis points) or NotACone."""
+    d = v - c
+    h = d @ axis
+    radial = d - h[:, None] * axis
+    rho = np.linalg.norm(radial, axis=1)
+    on_axis = rho <= tol
+    ring_rows = np.flatnonzero(~on_axis)
+    if len(ring_rows) == 0:
+        raise NotACone("all vertices lie on a line")
+    labels = _clusters(h[ring_rows], tol)
+    if labels.max() > 1:
+        raise NotACone("vertices are not on one or two rings around an axis")
+    phi = _ring_angles(radial[ring_rows], axis)
+    rings, phases = [], []
+    for label in range(labels.max() + 1):
+        rows = ring_rows[labels == label]
+        sel = labels == label
+        phases.append(_check_ring(h[rows], rho[rows], phi[sel], tol))
+        rings.append(rows)
+    if len(rings) == 2:
+        if len(rings[0]) != len(rings[1]):
+            raise NotACone("the two rings have different vertex counts")
+        n = len(rings[0])
+        mean_radius = rho[ring_rows].mean()
+        if abs(phases[0] - phases[1]) * mean_radius / n > tol:
+            raise NotACone("the two rings are twisted against each other")
+        if abs(rho[rings[0]].mean() - rho[rings[1]].mean()) <= tol:
+            raise NotACone("a cylinder (equal radii), not a cone")
+    ring_heights = [h[rows].mean() for rows in rings]
+    axis_rows = np.flatnonzero(on_axis)
+    centres = {}
+    apex = []
+    for row in axis_rows:
+        near = [i for i, hr in enumerate(ring_heights) if abs(h[row] - hr) <= tol]
+        if near and near[0] not in centres:
+            centres[near[0]] = row
+        else:
+            apex.append(row)
+    if len(rings) == 1 and len(apex) != 1:
+        raise NotACone("a flat polygon, no apex" if not apex else "extra vertices on the axis")
+    if len(rings) == 2 and apex:
+        raise NotACone("extra vertices on the axis")
+    return rings, apex
+
+
+def _measure(v, rings, apex):
+    """Cone parameters from ring centres and the apex, in float64."""
+    centres = [v[rows].mean(axis=0) for rows in rings]
+    if apex:
+        vertex = v[apex[0]]
+        axis = centres[0] - vertex
+        height = float(np.linalg.norm(axis))
+        axis /= height
+        radius = float(np.linalg.norm(v[rings[0]] - centres[0], axis=1).mean())
+        return vertex, axis, float(np.arctan2(radius, height)), height, 0.0, radius
+    radii = [float(np.linalg.norm(v[rows] - ctr, axis=1).mean()) for rows, ctr in
+             zip(rings, centres, strict=True)]
+    big, small = (0, 1) if radii[0] > radii[1] else (1, 0)
+    towards_small = centres[small] - centres[big]
+    length = float(np.linalg.norm(towards_small))
+    towards_small /= length
+    height = radii[big] * length / (radii[big] - radii[small])
+    vertex = centres[big] + height * towards_small
+    angle = float(np.arctan2(radii[big] - radii[small], length))
+    return vertex, -towards_small, angle, height, height - length, radii[big]
+
+
+def _capped(rings, edges, edge_faces):
+    """True for a closed surface, False when exactly the ring edges are open."""
+    if len(edge_faces) == 0 or edge_faces.max() == 0:
+        raise NotACone("no faces")
+    if edge_faces.max() > 2:
+        raise NotACone("non-manifold edges")
+    if edge_faces.min() == 0:
+        raise NotACone("loose edges")
+    open_edges = edges[edge_faces == 1]
+    if len(open_edges) == 0:
+        return True
+    ring_vertices = np.concatenate(rings)
+    if len(open_edges) == len(ring_vertices) and np.array_equal(
+        np.unique(open_edges), np.unique(ring_vertices)
+    ):
+        return False
+    raise NotACone("a base is only partly filled")
+
+
+def fit_cone(verts, edges, edge_faces):
+    """Fit a cone to a mesh.
+
+    verts (V, 3) local coordinates; edges (E, 2) vertex indices; edge_faces (E,) the number of
+    faces using each edge. Returns a ConeFit or raises NotACone(reason).
+    """
+    v = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+    if len(v) < 4:
+        raise NotACone("fewer than 4 vertices")
+    if len(v) > MAX_VERTICES:
+        raise NotACone("too many vertices for a cone")
+    if not np.isfinite(v).all():
+        raise NotACone("non-finite vertex coordinates")
+    size = float(np.linalg.norm(np.ptp(v, axis=0)))
+    if size == 0.0:
+        raise NotACone("all vertices coincide")
+    tol = RELATIVE_TOLERANCE * (size + float(np.abs(v).max()))
+    c = v.mean(axis=0)
+    d = v - c
+    if len(np.unique(_clusters(np.linalg.norm(d, axis=1), tol))) > 5:
+        raise NotACone("vertices are not on one or two rings around an axis")
+    first_error = None
+    for axis in _candidate_axes(d, tol):
+        try:
+            rings, apex = _fit_axis(v, c, axis / np.linalg.norm(axis), tol)
+            break
+        except NotACone as exc:
+            first_error = first_error or exc
+    else:
+        raise first_error
+    capped = _capped(rings, np.asarray(edges).reshape(-1, 2), np.asarray(edge_faces))
+    vertex, axis, angle, height, h_min, radius = _measure(v, rings, apex)
+    return ConeFit(vertex, axis, angle, height, h_min, radius, len(rings[0]), capped)

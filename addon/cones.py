@@ -1,0 +1,165 @@
+"""Which objects are cones, and their exact cone in the object's local space.
+
+Four sources, checked in this order:
+- MARKED: the per-object settings (Object.cone_hits.is_cone) override everything;
+- MESH: a mesh recognised by addon.conefit (Add › Mesh › Cone output, any transform applied);
+- SPOT: a spot light, apex at the origin, axis local -Z, half-angle spot_size / 2;
+- EMPTY: an empty displayed as a cone (base circle of radius size in the XZ plane, apex at
+  (0, 2 size, 0)).
+NotACone means "not a cone" (such an object may still be a line source); its subclass BadCone
+means "a cone that cannot be used" (flat spot, singular transform), to be reported and skipped.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .conefit import MAX_VERTICES, BadCone, NotACone, fit_cone
+from .solver import Cone
+
+__all__ = ("BadCone", "NotACone", "SceneCone", "mesh_arrays", "read_cone")
+
+# A spot this close to a half-space (spot_size 180°) has no acute cone.
+FLAT_SPOT = 1e-6
+# Singular values of matrix_world below this fraction of the largest make the inverse useless.
+SINGULAR = 1e-9
+
+
+@dataclass
+class SceneCone:
+    obj_name: str
+    source: str  # 'MESH' | 'SPOT' | 'EMPTY' | 'MARKED'
+    cone: Cone  # in the object's local space
+    matrix_world: np.ndarray  # (4, 4) float64
+    sides: int | None  # polygon sides of a mesh cone; None for analytic cones
+    radius: float | None  # local base radius; None when infinite
+    summary: str  # what the panel shows
+
+
+def _degrees(angle):
+    return f"{math.degrees(angle):.2f}".rstrip("0").rstrip(".") + "°"
+
+
+def _metres(value):
+    return f"{value:.4g} m"
+
+
+def _extent(cone):
+    if not math.isfinite(cone.height):
+        return "infinite"
+    if cone.h_min > 0.0:
+        return f"heights {_metres(cone.h_min)} to {_metres(cone.height)} from the apex"
+    return f"height {_metres(cone.height)}"
+
+
+def _describe(label, cone, sides=None):
+    parts = [f"{sides} sides"] if sides else []
+    parts += [f"half-angle {_degrees(cone.angle)}", _extent(cone)]
+    if math.isfinite(cone.height) or cone.h_min > 0.0:
+        parts.append("closed" if cone.capped else "open")
+    return f"{label}: " + ", ".join(parts)
+
+
+def _matrix(obj):
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    singular = np.linalg.svd(matrix[:3, :3], compute_uv=False)
+    if not np.isfinite(matrix).all() or singular[0] == 0.0 or singular[-1] < SINGULAR * singular[0]:
+        raise BadCone("zero or singular scale")
+    return matrix
+
+
+def mesh_arrays(obj, depsgraph=None):
+    """(verts (V,3) float64, edges (E,2), edge_faces (E,)) of a mesh object's current geometry.
+
+    With a depsgraph: the evaluated mesh, which in edit mode is the current edit-mode geometry
+    (read with foreach_get, so even a big mesh is refused quickly). Without one: obj.data, or
+    in edit mode the edit mesh through bmesh. Reading never writes, so the panel may call it
+    while drawing.
+    """
+    if depsgraph is None and obj.mode == "EDIT":
+        import bmesh
+
+        bm = bmesh.from_edit_mesh(obj.data)
+        if len(bm.verts) > MAX_VERTICES:
+            raise NotACone("too many vertices for a cone")
+        bm.verts.index_update()
+        verts = np.array([v.co[:] for v in bm.verts], dtype=np.float64).reshape(-1, 3)
+        edges = np.array([[e.verts[0].index, e.verts[1].index] for e in bm.edges], dtype=np.int64)
+        edge_faces = np.array([len(e.link_faces) for e in bm.edges], dtype=np.int64)
+        return verts, edges.reshape(-1, 2), edge_faces
+    if depsgraph is None or (obj.mode != "EDIT" and not obj.modifiers
+                             and len(obj.data.vertices) > MAX_VERTICES):
+        return _arrays(obj.data)
+    evaluated = obj.evaluated_get(depsgraph)
+    try:
+        return _arrays(evaluated.to_mesh())
+    finally:
+        evaluated.to_mesh_clear()
+
+
+def _arrays(mesh):
+    if len(mesh.vertices) > MAX_VERTICES:
+        raise NotACone("too many vertices for a cone")
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    edges = np.empty(len(mesh.edges) * 2, dtype=np.int32)
+    mesh.edges.foreach_get("vertices", edges)
+    loop_edges = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("edge_index", loop_edges)
+    edge_faces = np.bincount(loop_edges, minlength=len(mesh.edges))
+    return co.astype(np.float64).reshape(-1, 3), edges.reshape(-1, 2), edge_faces
+
+
+def _mesh_cone(obj, depsgraph):
+    fit = fit_cone(*mesh_arrays(obj, depsgraph))
+    cone = Cone(fit.vertex, fit.axis, fit.angle, fit.height, fit.h_min, fit.capped)
+    label = "mesh frustum" if fit.h_min > 0.0 else "mesh cone"
+    return cone, fit.sides, fit.radius, _describe(label, cone, fit.sides)
+
+
+def _spot_cone(obj):
+    half = obj.data.spot_size / 2
+    if half >= math.pi / 2 - FLAT_SPOT:
+        raise BadCone(f"not an acute cone (spot size {_degrees(obj.data.spot_size)})")
+    length = obj.cone_hits.spot_length if hasattr(obj, "cone_hits") else 0.0
+    height = length if length > 0.0 else math.inf
+    cone = Cone((0.0, 0.0, 0.0), (0.0, 0.0, -1.0), half, height)
+    radius = height * math.tan(half) if length > 0.0 else None
+    return cone, None, radius, _describe("spot cone", cone)
+
+
+def _empty_cone(obj):
+    size = obj.empty_display_size
+    if size <= 0.0:
+        raise BadCone("cone empty of size 0")
+    cone = Cone.from_apex_base((0.0, 2 * size, 0.0), (0.0, 0.0, 0.0), size)
+    return cone, None, size, _describe("cone empty", cone)
+
+
+def _marked_cone(settings):
+    height = settings.height if settings.height > 0.0 else math.inf
+    try:
+        cone = Cone(settings.apex, settings.axis, settings.angle, height, settings.h_min,
+                    settings.capped)
+    except ValueError as exc:
+        raise BadCone(f"marked cone: {exc}") from exc
+    radius = height * math.tan(cone.angle) if math.isfinite(height) else None
+    return cone, None, radius, _describe("marked cone", cone)
+
+
+def read_cone(obj, depsgraph=None) -> SceneCone:
+    """The cone an object stands for, or NotACone(reason)."""
+    settings = getattr(obj, "cone_hits", None)
+    if settings is not None and settings.is_cone:
+        source, (cone, sides, radius, summary) = "MARKED", _marked_cone(settings)
+    elif obj.type == "MESH":
+        source, (cone, sides, radius, summary) = "MESH", _mesh_cone(obj, depsgraph)
+    elif obj.type == "LIGHT" and obj.data.type == "SPOT":
+        source, (cone, sides, radius, summary) = "SPOT", _spot_cone(obj)
+    elif obj.type == "EMPTY" and obj.empty_display_type == "CONE":
+        source, (cone, sides, radius, summary) = "EMPTY", _empty_cone(obj)
+    else:
+        kind = f"{obj.data.type.lower()} light" if obj.type == "LIGHT" else obj.type.lower()
+        raise NotACone(f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}")
+    return SceneCone(obj.name, source, cone, _matrix(obj), sides, radius, summary)

@@ -1,0 +1,132 @@
+"""Line sources out of the scene: mesh edges and empties, in world space, as numpy batches.
+
+Objects in edit mode give their selected edges (current edit-mode geometry); other meshes all
+their edges (the evaluated mesh by default); empties one line through their origin along a local
+axis. Markers this add-on made (tagged obj["cone_hits"]) are never line sources.
+"""
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+EDGE_RANGES = {"SEGMENT": (0.0, 1.0), "RAY": (0.0, math.inf), "LINE": (-math.inf, math.inf)}
+EMPTY_RANGES = {"RAY": (0.0, math.inf), "LINE": (-math.inf, math.inf)}
+AXES = {"X": (0, 1.0), "Y": (1, 1.0), "Z": (2, 1.0), "-X": (0, -1.0), "-Y": (1, -1.0),
+        "-Z": (2, -1.0)}
+MARKER_TAG = "cone_hits"
+
+
+@dataclass
+class LineBatch:
+    obj_name: str
+    origins: np.ndarray  # (N, 3) float64, world
+    directions: np.ndarray  # (N, 3) float64, world
+    t_min: np.ndarray  # (N,)
+    t_max: np.ndarray  # (N,)
+    index: np.ndarray  # (N,) int64 edge index, -1 for an empty
+
+    def __len__(self):
+        return len(self.index)
+
+
+def _edge_arrays(obj, depsgraph, evaluated):
+    """(co (V,3) float64 local, edges (E,2), edge indices (E,)) of the edges to use."""
+    if obj.mode == "EDIT":
+        # Writes the edit-mode mesh back to obj.data so that foreach_get sees it (no per-edge
+        # Python loop through bmesh); the object stays in edit mode.
+        obj.update_from_editmode()
+        return _arrays(obj.data, selected_only=True)
+    if evaluated and depsgraph is not None:
+        evaluated_obj = obj.evaluated_get(depsgraph)
+        try:
+            return _arrays(evaluated_obj.to_mesh(), selected_only=False)
+        finally:
+            evaluated_obj.to_mesh_clear()
+    return _arrays(obj.data, selected_only=False)
+
+
+def _arrays(mesh, selected_only):
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    edges = np.empty(len(mesh.edges) * 2, dtype=np.int32)
+    mesh.edges.foreach_get("vertices", edges)
+    edges = edges.reshape(-1, 2)
+    if selected_only:
+        select = np.empty(len(mesh.edges), dtype=bool)
+        mesh.edges.foreach_get("select", select)
+        index = np.flatnonzero(select)
+        edges = edges[index]
+    else:
+        index = np.arange(len(edges), dtype=np.int64)
+    return co.reshape(-1, 3).astype(np.float64), edges, index
+
+
+def _mesh_batch(obj, depsgraph, edge_mode, evaluated, skipped):
+    co, edges, index = _edge_arrays(obj, depsgraph, evaluated)
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    # Transform the vertices once (fewer than 2 per edge), then gather the edges' ends.
+    world = co @ matrix[:3, :3].T + matrix[:3, 3]
+    origins = world[edges[:, 0]]
+    directions = world[edges[:, 1]]
+    directions -= origins
+    if np.isfinite(world).all():
+        finite = np.ones(len(origins), dtype=bool)
+    else:
+        finite = np.isfinite(origins).all(axis=1) & np.isfinite(directions).all(axis=1)
+    # Equal local ends give an exactly zero world direction; so does a singular matrix.
+    nonzero = directions.any(axis=1)
+    skipped["non-finite coordinates"] += int((~finite).sum())
+    skipped["zero-length edges"] += int((finite & ~nonzero).sum())
+    keep = finite & nonzero
+    if not keep.all():
+        origins, directions, index = origins[keep], directions[keep], index[keep]
+    t_min, t_max = EDGE_RANGES[edge_mode]
+    n = len(origins)
+    return LineBatch(obj.name, origins, directions, np.full(n, t_min), np.full(n, t_max),
+                     index.astype(np.int64))
+
+
+def _empty_batch(obj, empty_mode, empty_axis, skipped):
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    column, sign = AXES[empty_axis]
+    origin, direction = matrix[:3, 3], sign * matrix[:3, column]
+    if not (np.isfinite(origin).all() and np.isfinite(direction).all()):
+        skipped["non-finite coordinates"] += 1
+        return None
+    if not direction.any():
+        skipped["zero-scale empties"] += 1
+        return None
+    t_min, t_max = EMPTY_RANGES[empty_mode]
+    return LineBatch(obj.name, origin[None, :], direction[None, :], np.array([t_min]),
+                     np.array([t_max]), np.array([-1], dtype=np.int64))
+
+
+def read_lines(objects, depsgraph, *, edge_mode="SEGMENT", empty_mode="RAY", empty_axis="Z",
+               evaluated=True):
+    """Line batches (one per object with lines) and the skipped counts by reason.
+
+    objects: the candidate line sources (the caller leaves out the cones); objects that are
+    neither meshes nor empties, and the add-on's own markers, are ignored.
+    """
+    if edge_mode not in EDGE_RANGES:
+        raise ValueError(f"edge_mode must be one of {sorted(EDGE_RANGES)}, got {edge_mode!r}")
+    if empty_mode not in EMPTY_RANGES:
+        raise ValueError(f"empty_mode must be one of {sorted(EMPTY_RANGES)}, got {empty_mode!r}")
+    if empty_axis not in AXES:
+        raise ValueError(f"empty_axis must be one of {sorted(AXES)}, got {empty_axis!r}")
+    skipped = Counter()
+    batches = []
+    for obj in objects:
+        if obj.get(MARKER_TAG):
+            continue
+        if obj.type == "MESH":
+            batch = _mesh_batch(obj, depsgraph, edge_mode, evaluated, skipped)
+        elif obj.type == "EMPTY":
+            batch = _empty_batch(obj, empty_mode, empty_axis, skipped)
+        else:
+            continue
+        if batch is not None and len(batch):
+            batches.append(batch)
+    return batches, {reason: count for reason, count in skipped.items() if count}

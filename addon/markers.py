@@ -1,0 +1,116 @@
+"""Markers at the hit points: one empty per hit, or one mesh of loose vertices for all of them.
+
+Every marker object is tagged obj["cone_hits"] = 1; replacing and clearing remove only tagged
+objects of the markers' collection, never a user's own. Nothing here uses bpy.ops, so markers
+can be made while meshes are in edit mode.
+"""
+
+import bpy
+import numpy as np
+
+from .lines import MARKER_TAG
+from .solver import Kind
+
+KIND_NAMES = {int(k): k.name for k in Kind}
+
+
+def _in_scene(collection, parent):
+    return any(child == collection or _in_scene(collection, child) for child in parent.children)
+
+
+def ensure_collection(scene, name):
+    """The collection called name, created if missing and linked to the scene if not in it."""
+    collection = bpy.data.collections.get(name)
+    if collection is None or collection.library is not None:
+        collection = bpy.data.collections.new(name)
+    if not _in_scene(collection, scene.collection):
+        scene.collection.children.link(collection)
+    return collection
+
+
+def find_collection(name):
+    collection = bpy.data.collections.get(name)
+    return None if collection is None or collection.library is not None else collection
+
+
+def tagged(collection):
+    """The add-on's markers in collection."""
+    return [obj for obj in collection.objects if obj.get(MARKER_TAG)]
+
+
+def clear(collection, keep=()) -> int:
+    """Remove the add-on's markers from collection, except keep; returns how many went."""
+    keep = set(keep)
+    going = [obj for obj in tagged(collection) if obj not in keep]
+    meshes = {obj.data for obj in going if obj.type == "MESH"}
+    # One batch: removing objects one by one costs a scan of the whole file each.
+    bpy.data.batch_remove(going)
+    bpy.data.batch_remove([mesh for mesh in meshes if mesh.users == 0])
+    return len(going)
+
+
+def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", display_size=0.05,
+                reuse=()):
+    """One empty per hit, named after its cone and source, carrying the hit's data.
+
+    reuse: earlier empty markers to refill, the one of the same name first. Rewriting an
+    empty is much cheaper than removing it and making a new one (Blender's removal of many
+    evaluated objects is slow), which keeps re-runs and the redo panel fast.
+    """
+    cone_names = [c.obj_name for c in cones]
+    source_names = [b.obj_name for b in batches]
+    names = [f"Hit {cone_names[c]} x {source_names[b]} {k}"
+             for k, (c, b) in enumerate(zip(table.cone, table.batch, strict=True))]
+    by_name = {obj.name: obj for obj in reuse}
+    wanted = set(names)
+    spare = [obj for obj in reuse if obj.name not in wanted]
+    made = []
+    for k, name in enumerate(names):
+        obj = by_name.get(name)
+        if obj is None and spare:
+            obj = spare.pop()
+            obj.name = name
+        if obj is None:
+            obj = bpy.data.objects.new(name, None)
+            collection.objects.link(obj)
+        else:
+            if obj.parent is not None:
+                obj.parent = None
+            obj.matrix_basis.identity()
+        obj.empty_display_type = display_type
+        obj.empty_display_size = display_size
+        obj.location = table.points[k]
+        obj[MARKER_TAG] = 1
+        obj["cone"] = cone_names[table.cone[k]]
+        obj["source"] = source_names[table.batch[k]]
+        obj["index"] = int(table.index[k])
+        obj["t"] = float(table.t[k])
+        obj["kind"] = KIND_NAMES[int(table.kind[k])]
+        made.append(obj)
+    return made
+
+
+def _attribute(mesh, name, kind, values):
+    attribute = mesh.attributes.new(name, kind, "POINT")
+    attribute.data.foreach_set("value", values)
+
+
+def add_vertices(table, cones, batches, collection, name="Cone Hits"):
+    """One mesh object of loose vertices with point attributes t, kind, cone, source, index.
+
+    cone and source are indices into the object's "cones" and "sources" name lists.
+    """
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(table))
+    mesh.vertices.foreach_set("co", table.points.astype(np.float32).ravel())
+    _attribute(mesh, "t", "FLOAT", table.t.astype(np.float32))
+    for attr, values in (("kind", table.kind), ("cone", table.cone), ("source", table.batch),
+                         ("index", table.index)):
+        _attribute(mesh, attr, "INT", values.astype(np.int32))
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    obj[MARKER_TAG] = 1
+    obj["cones"] = [c.obj_name for c in cones]
+    obj["sources"] = [b.obj_name for b in batches]
+    collection.objects.link(obj)
+    return obj

@@ -1,0 +1,264 @@
+"""The operators: Cone Intersect, Clear Markers, Mark as Cone, Verify; and their menu entries.
+
+Reports: success is INFO "N hits from L lines on C cones", partly bad input a WARNING with the
+counts, no cone or no line an ERROR with {'CANCELLED'} before anything is changed. (From a
+script, bpy.ops raises RuntimeError with the ERROR text; INFO and WARNING are printed.)
+"""
+
+import math
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
+
+from . import markers
+from .cones import BadCone, NotACone, read_cone
+from .lines import read_lines
+from .properties import (
+    DEFAULT_COLLECTION,
+    EDGE_MODES,
+    EMPTY_AXES,
+    EMPTY_DISPLAY_TYPES,
+    EMPTY_MODES,
+    MARKER_TYPES,
+)
+from .solve import merge, solve
+
+_POLL_MODES = {"OBJECT", "EDIT_MESH"}
+
+
+def _sources(context):
+    """The selected objects plus those in edit mode (the active one may be unselected)."""
+    objects = list(context.selected_objects)
+    objects += [obj for obj in getattr(context, "objects_in_mode", []) if obj not in objects]
+    return objects
+
+
+def split_selection(objects, depsgraph):
+    """(cones, unusable cones as 'name: reason', the other objects)."""
+    cones, bad, others = [], [], []
+    for obj in objects:
+        if obj.get(markers.MARKER_TAG):
+            continue
+        try:
+            cones.append(read_cone(obj, depsgraph))
+        except BadCone as exc:
+            bad.append(f"{obj.name}: {exc}")
+        except NotACone:
+            others.append(obj)
+    return cones, bad, others
+
+
+def _skipped_text(skipped, bad):
+    parts = [f"{count} {reason}" for reason, count in sorted(skipped.items())]
+    parts += [f"cone {text}" for text in bad]
+    return "; skipped " + ", ".join(parts) if parts else ""
+
+
+def _plural(n, word):
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+class OBJECT_OT_cone_intersect(bpy.types.Operator):
+    """Mark where the selected edges and empties meet the selected cones"""
+
+    bl_idname = "object.cone_intersect"
+    bl_label = "Cone Intersect"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 - read by Blender, never mutated
+
+    edge_mode: EnumProperty(
+        name="Edges", description="How a mesh edge extends", items=EDGE_MODES, default="SEGMENT"
+    )
+    empty_mode: EnumProperty(
+        name="Empties", description="How an empty's line extends", items=EMPTY_MODES,
+        default="RAY",
+    )
+    empty_axis: EnumProperty(
+        name="Empty Axis", description="The empty's local axis its line follows",
+        items=EMPTY_AXES, default="Z",
+    )
+    marker_type: EnumProperty(
+        name="Markers", description="What to create at the hits", items=MARKER_TYPES,
+        default="EMPTY",
+    )
+    collection: StringProperty(
+        name="Collection", description="Collection of the markers (created if missing)",
+        default=DEFAULT_COLLECTION,
+    )
+    replace: BoolProperty(
+        name="Replace",
+        description="First remove the markers this add-on made earlier in that collection",
+        default=True,
+    )
+    merge_distance: FloatProperty(
+        name="Merge Distance",
+        description="Hits of the same cone closer than this become one marker (0: off)",
+        default=0.0, min=0.0, soft_max=1.0, subtype="DISTANCE", unit="LENGTH",
+    )
+    display_type: EnumProperty(
+        name="Empty Display", description="How empty markers are drawn",
+        items=EMPTY_DISPLAY_TYPES, default="PLAIN_AXES",
+    )
+    display_size: FloatProperty(
+        name="Empty Size", description="Display size of empty markers", default=0.05,
+        min=1e-4, soft_max=1.0, subtype="DISTANCE", unit="LENGTH",
+    )
+    evaluated: BoolProperty(
+        name="Use Modifiers",
+        description="Object mode: take edges from the mesh with its modifiers applied",
+        default=True,
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode in _POLL_MODES
+
+    def execute(self, context):
+        depsgraph = context.evaluated_depsgraph_get()
+        cones, bad, others = split_selection(_sources(context), depsgraph)
+        batches, skipped = read_lines(
+            others, depsgraph, edge_mode=self.edge_mode, empty_mode=self.empty_mode,
+            empty_axis=self.empty_axis, evaluated=self.evaluated,
+        )
+        if not cones:
+            why = f" ({'; '.join(bad)})" if bad else ""
+            self.report({"ERROR"}, f"No usable cone among the selected objects{why}")
+            return {"CANCELLED"}
+        if not batches:
+            self.report({"ERROR"}, "No line among the selected objects (select meshes with "
+                        f"edges, or empties){_skipped_text(skipped, bad)}")
+            return {"CANCELLED"}
+        table = merge(solve(cones, batches), self.merge_distance)
+        collection = markers.ensure_collection(context.scene, self.collection)
+        if self.marker_type == "VERTICES":
+            if self.replace:
+                markers.clear(collection)
+            if len(table):
+                markers.add_vertices(table, cones, batches, collection)
+        else:
+            old = [o for o in markers.tagged(collection) if o.type == "EMPTY"]
+            made = markers.add_empties(table, cones, batches, collection, self.display_type,
+                                       self.display_size, old if self.replace else ())
+            if self.replace:
+                markers.clear(collection, keep=made)
+        text = (f"{_plural(len(table), 'hit')} from {_plural(table.lines, 'line')} on "
+                f"{_plural(len(cones), 'cone')}{_skipped_text(skipped, bad)}")
+        self.report({"WARNING"} if skipped or bad else {"INFO"}, text)
+        return {"FINISHED"}
+
+
+class OBJECT_OT_cone_hits_clear(bpy.types.Operator):
+    """Remove the markers Cone Intersect made in the collection"""
+
+    bl_idname = "object.cone_hits_clear"
+    bl_label = "Clear Cone Markers"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 - read by Blender, never mutated
+
+    collection: StringProperty(
+        name="Collection", description="Collection of the markers", default=DEFAULT_COLLECTION
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode in _POLL_MODES
+
+    def execute(self, context):
+        collection = markers.find_collection(self.collection)
+        removed = markers.clear(collection) if collection is not None else 0
+        self.report({"INFO"}, f"Removed {_plural(removed, 'marker')}")
+        return {"FINISHED"}
+
+
+class OBJECT_OT_cone_hits_mark(bpy.types.Operator):
+    """Store the cone the add-on sees in this object (an editable override)"""
+
+    bl_idname = "object.cone_hits_mark"
+    bl_label = "Mark as Cone"
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 - read by Blender, never mutated
+
+    @classmethod
+    def poll(cls, context):
+        return context.active_object is not None
+
+    def execute(self, context):
+        obj = context.active_object
+        settings = obj.cone_hits
+        was_marked, settings.is_cone = settings.is_cone, False
+        try:
+            found = read_cone(obj, context.evaluated_depsgraph_get())
+        except NotACone as exc:
+            settings.is_cone = was_marked
+            self.report({"ERROR"}, f"{obj.name} is not a cone ({exc})")
+            return {"CANCELLED"}
+        cone = found.cone
+        settings.apex = cone.vertex
+        settings.axis = cone.axis
+        settings.angle = cone.angle
+        settings.h_min = cone.h_min
+        settings.height = cone.height if math.isfinite(cone.height) else 0.0
+        settings.capped = cone.capped
+        settings.is_cone = True
+        self.report({"INFO"}, f"{obj.name} marked as {found.summary}")
+        return {"FINISHED"}
+
+
+class OBJECT_OT_cone_hits_verify(bpy.types.Operator):
+    """Compare the analytic hits of the selection with Blender's mesh raycast"""
+
+    bl_idname = "object.cone_hits_verify"
+    bl_label = "Verify with Raycast"
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode in _POLL_MODES
+
+    def execute(self, context):
+        from . import raycast
+
+        settings = context.scene.cone_hits
+        results = raycast.verify(
+            context, edge_mode=settings.edge_mode, empty_mode=settings.empty_mode,
+            empty_axis=settings.empty_axis,
+        )
+        if not results:
+            self.report({"ERROR"}, "Nothing to verify: select cones and lines")
+            return {"CANCELLED"}
+        failed = [r for r in results if not r.ok]
+        matched = sum(r.matched for r in results)
+        grazing = sum(r.grazing for r in results)
+        worst = max(r.worst_ratio for r in results)
+        text = (f"{matched} hits match the raycast on {_plural(len(results), 'pair')} "
+                f"(worst deviation {worst:.2f} of tolerance, {grazing} grazing)")
+        if failed:
+            names = ", ".join(f"{r.cone} x {r.source}" for r in failed)
+            self.report({"WARNING"}, f"Raycast disagrees on {names}; {text}")
+        else:
+            self.report({"INFO"}, f"Raycast agrees: {text}")
+        return {"FINISHED"}
+
+
+def _menu(self, context):
+    self.layout.separator()
+    self.layout.operator(OBJECT_OT_cone_intersect.bl_idname, icon="MESH_CONE")
+
+
+_CLASSES = (
+    OBJECT_OT_cone_intersect,
+    OBJECT_OT_cone_hits_clear,
+    OBJECT_OT_cone_hits_mark,
+    OBJECT_OT_cone_hits_verify,
+)
+_MENUS = ("VIEW3D_MT_object", "VIEW3D_MT_edit_mesh_edges")
+
+
+def register():
+    for cls in _CLASSES:
+        bpy.utils.register_class(cls)
+    for menu in _MENUS:
+        getattr(bpy.types, menu).append(_menu)
+
+
+def unregister():
+    for menu in reversed(_MENUS):
+        getattr(bpy.types, menu).remove(_menu)
+    for cls in reversed(_CLASSES):
+        bpy.utils.unregister_class(cls)

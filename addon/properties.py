@@ -1,0 +1,125 @@
+"""Per-object cone settings (Object.cone_hits) and the panel's options (Scene.cone_hits)."""
+
+import math
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+EDGE_MODES = (
+    ("SEGMENT", "Segment", "The edge itself, from its first vertex to its second"),
+    ("RAY", "Ray", "From the edge's first vertex through its second, onwards"),
+    ("LINE", "Line", "The infinite line through the edge"),
+)
+EMPTY_MODES = (
+    ("RAY", "Ray", "From the empty forward along its axis"),
+    ("LINE", "Line", "The infinite line through the empty along its axis"),
+)
+EMPTY_AXES = tuple((a, a, f"The empty's local {a} axis") for a in ("X", "Y", "Z", "-X", "-Y", "-Z"))
+MARKER_TYPES = (
+    ("EMPTY", "Empties", "One empty per hit, carrying cone, source, index, t and kind"),
+    (
+        "VERTICES",
+        "Vertices",
+        "One mesh of loose vertices with point attributes t, kind, cone, source, index "
+        "(for large results and Geometry Nodes)",
+    ),
+)
+EMPTY_DISPLAY_TYPES = (
+    ("PLAIN_AXES", "Plain Axes", ""),
+    ("SPHERE", "Sphere", ""),
+    ("CUBE", "Cube", ""),
+    ("ARROWS", "Arrows", ""),
+    ("SINGLE_ARROW", "Single Arrow", ""),
+    ("CIRCLE", "Circle", ""),
+)
+DEFAULT_COLLECTION = "Cone Hits"
+
+
+class ConeHitsObjectSettings(bpy.types.PropertyGroup):
+    """An explicit cone for objects the fit cannot see (imported or hand-made cones)."""
+
+    is_cone: BoolProperty(
+        name="Mark as Cone",
+        description="Treat this object as the cone given below, whatever its geometry",
+        default=False,
+    )
+    apex: FloatVectorProperty(
+        name="Apex", description="Cone vertex in the object's local space", subtype="XYZ", size=3
+    )
+    axis: FloatVectorProperty(
+        name="Axis",
+        description="Direction from the apex into the cone, local space",
+        subtype="XYZ",
+        size=3,
+        default=(0.0, 0.0, -1.0),
+    )
+    angle: FloatProperty(
+        name="Half-Angle",
+        description="Angle between the axis and the surface",
+        subtype="ANGLE",
+        default=math.radians(30.0),
+        min=1e-6,
+        max=math.pi / 2 - 1e-6,
+    )
+    h_min: FloatProperty(
+        name="Start Height",
+        description="Distance from the apex along the axis where the cone starts (frustum)",
+        subtype="DISTANCE",
+        default=0.0,
+        min=0.0,
+    )
+    height: FloatProperty(
+        name="Height",
+        description="Distance from the apex along the axis to the base (0: infinite)",
+        subtype="DISTANCE",
+        default=0.0,
+        min=0.0,
+    )
+    capped: BoolProperty(
+        name="Closed", description="The base disks belong to the surface", default=True
+    )
+    spot_length: FloatProperty(
+        name="Spot Length",
+        description="Length of a spot light's cone along its axis (0: infinite)",
+        subtype="DISTANCE",
+        default=0.0,
+        min=0.0,
+    )
+
+
+class ConeHitsSceneSettings(bpy.types.PropertyGroup):
+    """The sidebar's copy of the operator options (the buttons pass them on)."""
+
+    edge_mode: EnumProperty(name="Edges", items=EDGE_MODES, default="SEGMENT")
+    empty_mode: EnumProperty(name="Empties", items=EMPTY_MODES, default="RAY")
+    empty_axis: EnumProperty(name="Empty Axis", items=EMPTY_AXES, default="Z")
+    marker_type: EnumProperty(name="Markers", items=MARKER_TYPES, default="EMPTY")
+    collection: StringProperty(name="Collection", default=DEFAULT_COLLECTION)
+    replace: BoolProperty(name="Replace", default=True)
+    merge_distance: FloatProperty(
+        name="Merge Distance", default=0.0, min=0.0, subtype="DISTANCE"
+    )
+
+
+_CLASSES = (ConeHitsObjectSettings, ConeHitsSceneSettings)
+
+
+def register():
+    for cls in _CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.cone_hits = PointerProperty(type=ConeHitsObjectSettings)
+    bpy.types.Scene.cone_hits = PointerProperty(type=ConeHitsSceneSettings)
+
+
+def unregister():
+    del bpy.types.Scene.cone_hits
+    del bpy.types.Object.cone_hits
+    for cls in reversed(_CLASSES):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,171 @@
+"""The mesh-cone fit on vertex arrays (no bpy): every Add › Mesh › Cone variant in any pose is
+recognised with its exact cone, and anything else is refused with a reason."""
+
+import math
+
+import numpy as np
+import pytest
+
+from addon.conefit import NotACone, fit_cone
+
+
+def cone_mesh(n=32, radius1=1.0, radius2=0.0, depth=2.0, fill="NGON"):
+    """Vertices, edges and per-edge face counts laid out like Blender's Add › Mesh › Cone."""
+    verts, edges, faces = [], [], []
+
+    def ring(radius, z):
+        if radius == 0.0:
+            verts.append((0.0, 0.0, z))
+            return [len(verts) - 1]
+        phi = 2 * np.pi * np.arange(n) / n
+        start = len(verts)
+        verts.extend(zip(radius * np.sin(phi), radius * np.cos(phi), np.full(n, z), strict=True))
+        return list(range(start, start + n))
+
+    rings = [ring(radius1, -depth / 2), ring(radius2, depth / 2)]
+    filled = fill != "NOTHING"
+    for idx in rings:
+        if len(idx) > 1:
+            edges += [(idx[i], idx[(i + 1) % n]) for i in range(n)]
+            faces += [2 if filled else 1] * n
+    a, b = rings
+    edges += [(a[i % len(a)], b[i % len(b)]) for i in range(n)]
+    faces += [2] * n
+    if fill == "TRIFAN":
+        for idx, z in zip(rings, (-depth / 2, depth / 2), strict=True):
+            if len(idx) > 1:
+                verts.append((0.0, 0.0, z))
+                edges += [(len(verts) - 1, i) for i in idx]
+                faces += [2] * n
+    return np.array(verts), np.array(edges), np.array(faces)
+
+
+def posed(verts, seed=0, offset=(3.0, -40.0, 7.0), scale=1.7):
+    """A random rotation, uniform scale and move baked in, stored as float32 (Ctrl+A)."""
+    q = np.random.default_rng(seed).normal(size=4)
+    w, x, y, z = q / np.linalg.norm(q)
+    rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    out = (scale * verts @ rot.T + offset).astype(np.float32)
+    return out.astype(np.float64), rot
+
+
+VARIANTS = [(r1, r2) for r1, r2 in ((1.0, 0.0), (0.0, 1.5), (2.0, 0.5), (0.3, 3.0))]
+
+
+@pytest.mark.parametrize("fill", ["NGON", "TRIFAN", "NOTHING"])
+@pytest.mark.parametrize("radii", VARIANTS, ids=str)
+@pytest.mark.parametrize("n", [3, 4, 7, 32, 512])
+def test_every_add_cone_variant_fits_exactly_after_applied_transforms(n, radii, fill):
+    r1, r2 = radii
+    depth, scale = 2.5, 1.7
+    verts, edges, faces = cone_mesh(n, r1, r2, depth, fill)
+    moved, rot = posed(verts, seed=n, scale=scale)
+    fit = fit_cone(moved, edges, faces)
+    assert fit.sides == n
+    assert fit.capped == (fill != "NOTHING")
+    assert fit.angle == pytest.approx(math.atan2(abs(r1 - r2), depth), rel=1e-6)
+    big, small = max(r1, r2), min(r1, r2)
+    height = scale * depth * big / (big - small)
+    assert fit.height == pytest.approx(height, rel=1e-6)
+    assert fit.h_min == pytest.approx(height * small / big, rel=1e-6, abs=1e-6)
+    assert fit.radius == pytest.approx(scale * big, rel=1e-6)
+    towards_small = np.sign(r1 - r2) * rot[:, 2]  # ring 2 sits at +z
+    np.testing.assert_allclose(fit.axis, -towards_small, atol=1e-6)
+
+
+def test_default_cone_has_blenders_apex_and_axis():
+    fit = fit_cone(*cone_mesh())
+    np.testing.assert_allclose(fit.vertex, [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(fit.axis, [0, 0, -1], atol=1e-12)
+    assert (fit.height, fit.h_min, fit.radius) == pytest.approx((2.0, 0.0, 1.0))
+
+
+def test_cone_with_isotropic_vertex_covariance_is_still_found():
+    # For one depth the covariance of the vertices is a multiple of the identity, so its
+    # eigenvectors say nothing about the axis; the ring-plane candidates must find it.
+    def spread(depth):
+        v = cone_mesh(8, 1.0, 0.0, depth)[0]
+        w = np.linalg.eigvalsh(np.cov(v.T))
+        return w[2] - w[0] if abs(w[2] - w[1]) > abs(w[1] - w[0]) else w[0] - w[2]
+
+    lo, hi = 0.1, 10.0
+    assert np.sign(spread(lo)) != np.sign(spread(hi))
+    for _ in range(80):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if np.sign(spread(mid)) == np.sign(spread(lo)) else (lo, mid)
+    verts, edges, faces = cone_mesh(8, 1.0, 0.0, lo)
+    assert np.ptp(np.linalg.eigvalsh(np.cov(verts.T))) < 1e-9
+    fit = fit_cone(posed(verts, seed=3)[0], edges, faces)
+    assert fit.angle == pytest.approx(math.atan2(1.0, lo), rel=1e-6)
+
+
+def refuses(reason, verts, edges, faces):
+    with pytest.raises(NotACone, match=reason):
+        fit_cone(verts, edges, faces)
+
+
+@pytest.mark.parametrize("which", [0, 5, 32])
+def test_one_vertex_moved_by_1e_3_of_the_size_is_not_a_cone(which):
+    verts, edges, faces = cone_mesh()
+    # The apex (32) moved along the axis is just a taller cone; sideways it is oblique.
+    for direction in np.eye(3)[:2] if which == 32 else np.eye(3):
+        bent = verts.copy()
+        bent[which] += 2e-3 * direction
+        with pytest.raises(NotACone):
+            fit_cone(bent, edges, faces)
+
+
+def test_float32_noise_far_from_the_origin_is_still_a_cone():
+    verts, edges, faces = cone_mesh(64, 1.0, 0.25)
+    fit = fit_cone(posed(verts, seed=9, offset=(1000.0, -2000.0, 500.0))[0], edges, faces)
+    assert fit.sides == 64
+
+
+def test_cylinder_is_not_a_cone():
+    refuses("cylinder", *cone_mesh(16, 1.0, 1.0))
+
+
+def test_non_uniform_scale_applied_makes_it_elliptic_not_a_cone():
+    verts, edges, faces = cone_mesh()
+    refuses("not", verts * [1.0, 1.3, 1.0], edges, faces)
+
+
+def test_twisted_frustum_is_not_a_cone():
+    verts, edges, faces = cone_mesh(12, 1.0, 0.5)
+    c, s = math.cos(0.1), math.sin(0.1)
+    top = verts[:, 2] > 0
+    verts[top, :2] = verts[top, :2] @ np.array([[c, -s], [s, c]]).T
+    refuses("twisted", verts, edges, faces)
+
+
+def test_flat_polygon_is_not_a_cone():
+    verts, edges, faces = cone_mesh(8, 1.0, 0.0)
+    verts[8] = (0.0, 0.0, -1.0)  # the apex (after the 8 ring vertices) pulled into the base
+    refuses("flat|axis", verts, edges, faces)
+
+
+def test_base_only_partly_open_is_not_a_cone():
+    verts, edges, faces = cone_mesh(8, 1.0, 0.0, fill="NGON")
+    faces = faces.copy()
+    faces[0] = 1  # one base edge lost its base face
+    refuses("partly", verts, edges, faces)
+
+
+def test_wire_cone_without_faces_is_not_a_cone():
+    verts, edges, faces = cone_mesh(8)
+    refuses("no faces", verts, edges, np.zeros_like(faces))
+
+
+def test_degenerate_vertex_sets_are_not_cones():
+    refuses("fewer than 4", np.zeros((3, 3)), np.zeros((0, 2), int), np.zeros(0, int))
+    refuses("coincide", np.ones((5, 3)), np.zeros((0, 2), int), np.zeros(0, int))
+    verts, edges, faces = cone_mesh(8)
+    verts[2, 0] = np.nan
+    refuses("non-finite", verts, edges, faces)
+
+
+def test_random_point_cloud_is_not_a_cone():
+    verts = np.random.default_rng(1).normal(size=(200, 3))
+    refuses("rings", verts, np.zeros((0, 2), int), np.zeros(0, int))

@@ -1,0 +1,211 @@
+"""read_cone on real Blender objects: mesh cones from Add › Mesh › Cone in every pose, spot
+lights, cone empties and marked objects, and the objects that are not (usable) cones."""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from addon.cones import BadCone, NotACone, read_cone  # noqa: E402
+from tests import scenes  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    with scenes.add_on_registered():
+        yield
+
+
+@pytest.fixture(autouse=True)
+def scene():
+    return scenes.reset()
+
+
+def depsgraph():
+    return bpy.context.evaluated_depsgraph_get()
+
+
+def world_surface_check(found, obj, r1, r2, depth):
+    """The object's own ring vertices (world) lie on the world image of the found cone."""
+    m = found.matrix_world
+    inverse = np.linalg.inv(m)
+    co = np.array([v.co[:] for v in obj.data.vertices]) @ m[:3, :3].T + m[:3, 3]
+    local = co @ inverse[:3, :3].T + inverse[:3, 3]
+    rel = local - found.cone.vertex
+    h = rel @ found.cone.axis
+    rho = np.linalg.norm(rel - np.outer(h, found.cone.axis), axis=1)
+    ring = rho > 1e-6
+    np.testing.assert_allclose(rho[ring], h[ring] * found.cone.slope, atol=1e-5)
+
+
+MESH_CASES = list(itertools.product(
+    (3, 8, 32, 256), ((1.0, 0.0), (0.0, 0.8), (1.5, 0.5)), (0.5, 2.0),
+    ("NGON", "TRIFAN", "NOTHING")))
+
+
+@pytest.mark.parametrize(("vertices", "radii", "depth", "fill"), MESH_CASES, ids=str)
+def test_add_cone_output_is_a_mesh_cone_with_its_parameters(vertices, radii, depth, fill):
+    r1, r2 = radii
+    obj = scenes.add_cone(vertices=vertices, radius1=r1, radius2=r2, depth=depth, fill=fill)
+    found = read_cone(obj, depsgraph())
+    assert (found.source, found.sides, found.cone.capped) == ("MESH", vertices, fill != "NOTHING")
+    assert found.cone.angle == pytest.approx(math.atan2(abs(r1 - r2), depth), rel=1e-6)
+    assert found.radius == pytest.approx(max(r1, r2), rel=1e-6)
+    world_surface_check(found, obj, r1, r2, depth)
+
+
+POSES = {
+    "moved": {"location": (4, -3, 2)},
+    "rotated": {"rotation": (0.7, -0.4, 2.0)},
+    "non-uniform scale": {"scale": (1, 3, 0.5), "rotation": (0.3, 0.2, 0.1)},
+    "applied": {"location": (4, -3, 2), "rotation": (0.7, -0.4, 2.0), "scale": (2, 2, 2),
+                "apply": True},
+}
+
+
+@pytest.mark.parametrize("pose", POSES)
+@pytest.mark.parametrize("radii", [(1.0, 0.0), (1.0, 0.4)], ids=["cone", "frustum"])
+def test_posed_mesh_cone_keeps_its_local_cone_and_matrix(pose, radii):
+    obj = scenes.add_cone(radius1=radii[0], radius2=radii[1], **POSES[pose])
+    found = read_cone(obj, depsgraph())
+    np.testing.assert_allclose(found.matrix_world, np.array(obj.matrix_world), atol=1e-12)
+    scale = 2.0 if pose == "applied" else 1.0
+    assert found.cone.angle == pytest.approx(math.atan2(radii[0] - radii[1], 2.0), rel=1e-6)
+    assert found.radius == pytest.approx(scale * radii[0], rel=1e-6)
+    world_surface_check(found, obj, *radii, 2.0)
+
+
+def test_parented_cone_uses_the_full_world_matrix():
+    rig = scenes.add_empty("Rig", location=(1, 2, 3), rotation=(0.2, 0.4, 0.6), scale=(2, 1, 1))
+    obj = scenes.add_cone(location=(0.5, 0, 0))
+    obj.parent = rig
+    bpy.context.view_layer.update()
+    found = read_cone(obj, depsgraph())
+    np.testing.assert_allclose(found.matrix_world, np.array(obj.matrix_world), atol=1e-12)
+    assert not np.allclose(found.matrix_world, np.array(obj.matrix_basis))
+
+
+def test_default_cone_summary_is_the_panel_text():
+    found = read_cone(scenes.add_cone(), depsgraph())
+    assert found.summary == "mesh cone: 32 sides, half-angle 26.57°, height 2 m, closed"
+    frustum = read_cone(scenes.add_cone("F", radius2=0.5, fill="NOTHING"), depsgraph())
+    assert frustum.summary.startswith("mesh frustum: 32 sides, half-angle ")
+    assert frustum.summary.endswith(", open")
+
+
+def test_mesh_cone_in_edit_mode_is_read_from_its_edit_mesh():
+    obj = scenes.add_cone()
+    scenes.select(obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="SELECT")
+    bpy.ops.transform.resize(value=(1, 1, 2))  # edit-mode change, not yet in obj.data
+    for graph in (depsgraph(), None):  # the evaluated edit mesh, or bmesh without a depsgraph
+        assert read_cone(obj, graph).cone.height == pytest.approx(4.0, rel=1e-6)
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_spot_light_is_an_infinite_cone_along_minus_z():
+    spot = scenes.add_spot(spot_size=math.radians(40), location=(1, 2, 3), rotation=(0.5, 0, 0))
+    found = read_cone(spot, depsgraph())
+    assert found.source == "SPOT"
+    np.testing.assert_allclose(found.cone.vertex, 0.0)
+    np.testing.assert_allclose(found.cone.axis, (0, 0, -1))
+    assert found.cone.angle == pytest.approx(math.radians(20))
+    assert math.isinf(found.cone.height) and found.radius is None
+    assert found.summary == "spot cone: half-angle 20°, infinite"
+
+
+def test_spot_length_setting_makes_it_finite():
+    spot = scenes.add_spot(spot_size=math.radians(40))
+    spot.cone_hits.spot_length = 5.0
+    found = read_cone(spot, depsgraph())
+    assert found.cone.height == pytest.approx(5.0)
+    assert found.radius == pytest.approx(5.0 * math.tan(math.radians(20)))
+
+
+def test_flat_spot_is_a_bad_cone():
+    spot = scenes.add_spot(spot_size=math.pi)
+    with pytest.raises(BadCone, match="not an acute cone"):
+        read_cone(spot, depsgraph())
+
+
+def test_cone_empty_has_its_apex_at_twice_the_size_on_y():
+    empty = scenes.add_empty(display_type="CONE", size=1.5, rotation=(0.3, 0, 0))
+    found = read_cone(empty, depsgraph())
+    assert found.source == "EMPTY"
+    np.testing.assert_allclose(found.cone.vertex, (0, 3.0, 0))
+    np.testing.assert_allclose(found.cone.axis, (0, -1, 0))
+    assert found.cone.angle == pytest.approx(math.atan(0.5))
+    assert (found.cone.height, found.radius, found.cone.capped) == pytest.approx((3.0, 1.5, 1))
+
+
+def test_marked_object_overrides_its_geometry():
+    cube = bpy.data.objects.new("Imported", bpy.data.meshes.new("Imported"))
+    scenes.link(cube)
+    settings = cube.cone_hits
+    settings.is_cone = True
+    settings.apex, settings.axis, settings.angle = (0, 0, 1), (0, 0, -2), 0.3
+    settings.height, settings.h_min, settings.capped = 2.0, 0.5, False
+    found = read_cone(cube, depsgraph())
+    assert found.source == "MARKED"
+    np.testing.assert_allclose(found.cone.axis, (0, 0, -1))
+    assert (found.cone.angle, found.cone.height, found.cone.h_min) == pytest.approx((0.3, 2, 0.5))
+    assert not found.cone.capped
+
+
+def test_mark_as_cone_operator_stores_the_fitted_cone():
+    obj = scenes.add_cone(radius2=0.25, rotation=(0.4, 0.1, 0))
+    scenes.select(obj)
+    assert bpy.ops.object.cone_hits_mark() == {"FINISHED"}
+    fitted = read_cone(obj, depsgraph())
+    assert fitted.source == "MARKED"
+    assert fitted.cone.angle == pytest.approx(math.atan2(0.75, 2.0), rel=1e-6)
+    assert fitted.cone.h_min == pytest.approx(2 * 0.25 / 0.75, rel=1e-5)
+
+
+def test_zero_scale_cone_is_a_bad_cone():
+    for obj in (scenes.add_cone(scale=(1, 0, 1)), scenes.add_spot(), scenes.add_empty(
+            display_type="CONE")):
+        obj.scale = (1, 0, 1)
+        bpy.context.view_layer.update()
+        with pytest.raises(BadCone, match="singular"):
+            read_cone(obj, depsgraph())
+
+
+@pytest.mark.parametrize(("builder", "reason"), [
+    ("primitive_cube_add", "cylinder"), ("primitive_uv_sphere_add", "rings"),
+    ("primitive_cylinder_add", "cylinder"), ("primitive_plane_add", "no apex"),
+    ("primitive_monkey_add", "rings")])
+def test_other_primitives_are_not_cones(builder, reason):
+    getattr(bpy.ops.mesh, builder)()
+    with pytest.raises(NotACone, match=reason) as info:
+        read_cone(bpy.context.active_object, depsgraph())
+    assert not isinstance(info.value, BadCone)
+
+
+def test_cone_with_one_vertex_moved_or_squashed_when_applied_is_not_a_cone():
+    moved = scenes.add_cone("Moved")
+    moved.data.vertices[7].co.x += 2e-3
+    squashed = scenes.add_cone("Squashed", scale=(1, 1.5, 1), apply=True)
+    for obj in (moved, squashed):
+        with pytest.raises(NotACone):
+            read_cone(obj, depsgraph())
+
+
+def test_cone_under_a_subdivision_modifier_is_not_a_cone_but_its_original_is():
+    obj = scenes.add_cone()
+    obj.modifiers.new("Subdivision", "SUBSURF")
+    with pytest.raises(NotACone):
+        read_cone(obj, depsgraph())
+    assert read_cone(obj).source == "MESH"
+
+
+def test_other_object_types_are_not_cones():
+    light = scenes.link(bpy.data.objects.new("Point", bpy.data.lights.new("Point", "POINT")))
+    with pytest.raises(NotACone, match="point light"):
+        read_cone(light, depsgraph())
+    with pytest.raises(NotACone, match="an empty"):
+        read_cone(scenes.add_empty(), depsgraph())

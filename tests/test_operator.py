@@ -1,0 +1,309 @@
+"""bpy.ops.object.cone_intersect end to end: every cone source and line source, both marker
+types, edit mode, replace, merge and each bad-input path with its report.
+
+How reports are checked headless: an ERROR report makes bpy.ops raise RuntimeError carrying the
+message (and the operator returns {'CANCELLED'}); INFO and WARNING reports are printed by
+Blender to stdout in background mode, so pytest's capfd fixture reads them."""
+
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from addon.cones import read_cone  # noqa: E402
+from addon.lines import read_lines  # noqa: E402
+from addon.solver import Kind, intersect  # noqa: E402
+from tests import scenes  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    with scenes.add_on_registered():
+        yield
+
+
+@pytest.fixture(autouse=True)
+def scene():
+    return scenes.reset()
+
+
+def analytic(cone_obj, line_obj, **options):
+    """The solver's own answer for one pair, straight from intersect() in the cone's frame."""
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    found = read_cone(cone_obj, depsgraph)
+    (batch,), _ = read_lines([line_obj], depsgraph, **options)
+    inverse = np.linalg.inv(found.matrix_world)
+    hits = intersect(found.cone, batch.origins @ inverse[:3, :3].T + inverse[:3, 3],
+                     batch.directions @ inverse[:3, :3].T, batch.t_min, batch.t_max)
+    rows, ends = np.nonzero(np.isfinite(hits.t))
+    points = batch.origins[rows] + hits.t[rows, ends, None] * batch.directions[rows]
+    return points, hits.t[rows, ends], batch.index[rows], hits.kind[rows]
+
+
+def marker_points(found):
+    return np.array([m.matrix_world.translation[:] for m in found]).reshape(-1, 3)
+
+
+def assert_same_points(got, want):
+    assert len(got) == len(want) > 2
+    # Pair by nearest neighbour (sorting would trip over float32 noise in the markers).
+    gaps = np.linalg.norm(got[:, None] - want[None], axis=2)
+    nearest = gaps.argmin(axis=1)
+    assert sorted(nearest.tolist()) == list(range(len(want)))
+    assert gaps[np.arange(len(got)), nearest].max() < 1e-6
+
+
+def lines_through(obj, n=40, seed=0, reach=1.5):
+    """A mesh of n random edges around the origin of obj's world position."""
+    rng = np.random.default_rng(seed)
+    centre = np.array(obj.matrix_world.translation)
+    starts = centre + rng.normal(size=(n, 3)) * reach
+    ends = centre + rng.normal(size=(n, 3)) * reach
+    return scenes.add_edges("Edges", starts, ends)
+
+
+CONE_SOURCES = {
+    "mesh moved": lambda: scenes.add_cone(location=(2, 1, 0)),
+    "mesh rotated": lambda: scenes.add_cone(rotation=(0.6, 0.2, 1.0)),
+    "mesh non-uniform": lambda: scenes.add_cone(scale=(1, 2.5, 0.5), rotation=(0.3, 0, 0)),
+    "mesh applied": lambda: scenes.add_cone(location=(1, 1, 1), rotation=(1, 2, 3),
+                                            scale=(1.5, 1.5, 1.5), apply=True),
+    "frustum open": lambda: scenes.add_cone(radius2=0.4, fill="NOTHING"),
+    "frustum trifan": lambda: scenes.add_cone(radius1=0.3, radius2=1.2, fill="TRIFAN"),
+    "spot": lambda: scenes.add_spot(location=(0, 0, 2), rotation=(0.2, 0, 0)),
+    "cone empty": lambda: scenes.add_empty(display_type="CONE", size=1.2, rotation=(0.4, 0, 0)),
+}
+
+
+def parented():
+    rig = scenes.add_empty("Rig", location=(1, 0, 0), rotation=(0, 0.5, 0), scale=(1, 2, 1))
+    obj = scenes.add_cone()
+    obj.parent = rig
+    bpy.context.view_layer.update()
+    return obj
+
+
+CONE_SOURCES["mesh parented"] = parented
+
+
+@pytest.mark.parametrize("source", CONE_SOURCES)
+def test_empty_markers_sit_at_the_solvers_hits_for_every_cone_source(source):
+    cone = CONE_SOURCES[source]()
+    edges = lines_through(cone, n=150)
+    scenes.select(cone, edges)
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    found = scenes.markers()
+    points, t, index, _ = analytic(cone, edges)
+    assert_same_points(marker_points(found), points)
+    assert {m["cone"] for m in found} == {cone.name} and {m["source"] for m in found} == {"Edges"}
+    got = sorted((m["t"], m["index"]) for m in found)
+    want = sorted(zip(t.tolist(), index.tolist(), strict=True))
+    assert [i for _, i in got] == [i for _, i in want]
+    np.testing.assert_allclose([t for t, _ in got], [t for t, _ in want], atol=1e-9)
+    assert all(cone.name in m.name and "Edges" in m.name for m in found)
+    assert {m["kind"] for m in found} <= {k.name for k in Kind}
+
+
+@pytest.mark.parametrize("edge_mode", ["SEGMENT", "RAY", "LINE"])
+def test_each_edge_mode_marks_the_solvers_hits(edge_mode):
+    cone = scenes.add_cone()
+    edges = lines_through(cone, n=30, seed=3, reach=1.0)
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect(edge_mode=edge_mode)
+    assert_same_points(marker_points(scenes.markers()), analytic(cone, edges,
+                                                                  edge_mode=edge_mode)[0])
+
+
+@pytest.mark.parametrize(("empty_mode", "axis", "t"), [
+    ("RAY", "Z", [2.0, 3.8]), ("RAY", "-Z", []), ("LINE", "-Z", [-3.8, -2.0]), ("RAY", "Y", [])])
+def test_pointer_empties_follow_their_axis_and_mode(empty_mode, axis, t):
+    # From (0.1, 0, -3) up the default cone: in through the base at z = -1, out of the side
+    # where its radius (1 - z) / 2 is 0.1, at z = 0.8.
+    cone = scenes.add_cone()
+    pointer = scenes.add_empty("Pointer", location=(0.1, 0, -3))
+    scenes.select(cone, pointer)
+    bpy.ops.object.cone_intersect(empty_mode=empty_mode, empty_axis=axis)
+    found = scenes.markers()
+    assert sorted(m["t"] for m in found) == pytest.approx(t, abs=1e-6)  # float32 location
+    assert {m["index"] for m in found} <= {-1}
+
+
+def test_vertices_markers_carry_point_attributes():
+    cone = scenes.add_cone()
+    spot = scenes.add_spot(location=(0, 0, 4))
+    edges = lines_through(cone, n=50, seed=4)
+    scenes.select(cone, spot, edges)
+    assert bpy.ops.object.cone_intersect(marker_type="VERTICES") == {"FINISHED"}
+    (obj,) = scenes.markers()
+    mesh = obj.data
+    co = np.array([v.co[:] for v in mesh.vertices])
+    want = np.vstack([analytic(cone, edges)[0], analytic(spot, edges)[0]])
+    assert_same_points(co, want)
+
+    def values(name):
+        attribute = mesh.attributes[name]
+        return np.array([d.value for d in attribute.data])
+
+    cones = list(obj["cones"])
+    assert sorted(cones) == ["Cone", "Spot"] and list(obj["sources"]) == ["Edges"]
+    assert set(values("cone").tolist()) == {0, 1} and set(values("source").tolist()) == {0}
+    assert set(values("kind").tolist()) <= {int(k) for k in Kind}
+    np.testing.assert_allclose(co, np.array(mesh.vertices[0].co)[None] * 0 + co)
+    on = values("cone") == cones.index("Cone")
+    assert sorted(values("t")[on]) == pytest.approx(sorted(analytic(cone, edges)[1]), abs=1e-6)
+
+
+def test_edit_mode_uses_selected_edges_and_keeps_cones_in_edit_mode_as_cones():
+    cone = scenes.add_cone()
+    a = scenes.add_edges("A", [(-3, 0, 0), (-3, 0, 0.5)], [(3, 0, 0), (3, 0, 0.5)])
+    b = scenes.add_edges("B", [(0, -3, -0.5)], [(0, 3, -0.5)])
+    spot = scenes.add_spot(location=(0, 0, 5))
+    scenes.edit_mode(cone, a, b, select_edges={a: [1], b: [0]})
+    spot.select_set(True)
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    assert bpy.context.mode == "EDIT_MESH"
+    found = scenes.markers()
+    pairs = sorted((m["cone"], m["source"], m["index"]) for m in found)
+    assert pairs == [("Cone", "A", 1)] * 2 + [("Cone", "B", 0)] * 2 + [("Spot", "A", 1)] * 2 + [
+        ("Spot", "B", 0)] * 2
+    hit = [m for m in found if m["cone"] == "Cone" and m["source"] == "A"]
+    assert sorted(m.location.x for m in hit) == pytest.approx([-0.25, 0.25], abs=1e-6)
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_running_twice_with_replace_leaves_the_same_markers():
+    cone = scenes.add_cone()
+    edges = lines_through(cone)
+    user = scenes.add_empty("Mine")
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect()
+    first = sorted(tuple(p) for p in marker_points(scenes.markers()))
+    bpy.data.collections["Cone Hits"].objects.link(user)
+    bpy.ops.object.cone_intersect()
+    assert sorted(tuple(p) for p in marker_points(scenes.markers())) == first
+    assert "Mine" in bpy.data.collections["Cone Hits"].objects
+    bpy.ops.object.cone_intersect(replace=False)
+    assert len(scenes.markers()) == 2 * len(first)
+
+
+def test_collection_is_created_linked_and_reused_by_name():
+    cone = scenes.add_cone()
+    edges = lines_through(cone)
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect(collection="My Hits")
+    collection = bpy.data.collections["My Hits"]
+    assert collection.name in bpy.context.scene.collection.children
+    assert scenes.markers("My Hits") and not scenes.markers()
+
+
+def test_merge_distance_joins_close_hits_of_one_cone():
+    cone = scenes.add_cone()
+    edges = scenes.add_edges("Edges", [(-3, 0, 0), (-3, 0.001, 0)], [(3, 0, 0), (3, 0.001, 0)])
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect(merge_distance=0.01)
+    assert sorted(marker_points(scenes.markers())[:, 0]) == pytest.approx([-0.5, 0.5], abs=1e-6)
+
+
+def test_clear_markers_removes_only_tagged_objects():
+    cone = scenes.add_cone()
+    edges = lines_through(cone)
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect(marker_type="VERTICES")
+    bpy.data.collections["Cone Hits"].objects.link(scenes.add_empty("Mine"))
+    meshes = len(bpy.data.meshes)
+    assert bpy.ops.object.cone_hits_clear() == {"FINISHED"}
+    assert scenes.markers() == [] and "Mine" in bpy.data.objects
+    assert len(bpy.data.meshes) == meshes - 1
+
+
+def test_success_reports_hits_lines_and_cones(capfd):
+    cone = scenes.add_cone()
+    edges = scenes.add_edges("Edges", [(-3, 0, 0), (-3, 5, 0)], [(3, 0, 0), (3, 5, 0)])
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect()
+    assert "Info: 2 hits from 2 lines on 1 cone" in capfd.readouterr().out
+
+
+def test_partly_bad_input_warns_with_counts_and_does_the_rest(capfd):
+    cone = scenes.add_cone()
+    flat = scenes.add_spot("Flat", spot_size=math.pi)
+    squashed = scenes.add_cone("Squashed", location=(5, 0, 0), scale=(1, 0, 1))
+    edges = scenes.add_edges("Edges", [(-3, 0, 0), (1, 1, 1), (0, 0, 0)],
+                             [(3, 0, 0), (1, 1, 1), (np.nan, 0, 0)])
+    scenes.select(cone, flat, squashed, edges)
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "Warning: 2 hits from 1 line on 1 cone; skipped " in out
+    for part in ("1 zero-length edges", "1 non-finite coordinates",
+                 "cone Flat: not an acute cone", "cone Squashed: zero or singular scale"):
+        assert part in out
+    assert len(scenes.markers()) == 2
+
+
+def assert_cancelled_without_change(match):
+    before = (len(bpy.data.objects), len(bpy.data.collections))
+    with pytest.raises(RuntimeError, match=match):
+        bpy.ops.object.cone_intersect()
+    assert (len(bpy.data.objects), len(bpy.data.collections)) == before
+
+
+def test_no_cone_is_an_error_that_changes_nothing():
+    scenes.select(scenes.add_edges("Edges", [(0, 0, 0)], [(1, 0, 0)]))
+    assert_cancelled_without_change("No usable cone")
+
+
+def test_only_unusable_cones_is_an_error_naming_them():
+    scenes.select(scenes.add_spot(spot_size=math.pi), scenes.add_empty("Pointer"))
+    assert_cancelled_without_change("No usable cone.*Spot: not an acute cone")
+
+
+def test_no_line_is_an_error_that_changes_nothing():
+    scenes.select(scenes.add_cone())
+    assert_cancelled_without_change("No line among the selected objects")
+
+
+def test_only_zero_length_edges_is_a_no_line_error_with_the_count():
+    edges = scenes.add_edges("Edges", [(0, 0, 0)], [(0, 0, 0)])
+    scenes.select(scenes.add_cone(), edges)
+    assert_cancelled_without_change("No line.*1 zero-length edges")
+
+
+def test_operator_is_in_the_object_and_edge_menus_and_registered_for_search():
+    assert bpy.ops.object.cone_intersect.get_rna_type().name == "Cone Intersect"
+    for menu in ("VIEW3D_MT_object", "VIEW3D_MT_edit_mesh_edges"):
+        drawn = getattr(bpy.types, menu)._dyn_ui_initialize()
+        assert any(getattr(f, "__module__", "").startswith("addon") for f in drawn), menu
+    assert {"REGISTER", "UNDO"} <= set(bpy.ops.object.cone_intersect.bl_options)
+
+
+def test_verify_reports_agreement_with_the_raycast(capfd):
+    cone = scenes.add_cone(vertices=64, rotation=(0.3, 0.1, 0))
+    edges = lines_through(cone, n=80, seed=8)
+    scenes.select(cone, edges)
+    assert bpy.ops.object.cone_hits_verify() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "Info: Raycast agrees: " in out and " hits match the raycast on 1 pair " in out
+
+
+def test_verify_without_a_cone_is_an_error():
+    scenes.select(scenes.add_edges("Edges", [(0, 0, 0)], [(1, 0, 0)]))
+    with pytest.raises(RuntimeError, match="Nothing to verify"):
+        bpy.ops.object.cone_hits_verify()
+
+
+@pytest.mark.parametrize(("first", "second"), [("LINE", "SEGMENT"), ("SEGMENT", "LINE")])
+def test_replacing_with_fewer_or_more_hits_leaves_exactly_the_new_markers(first, second):
+    cone = scenes.add_cone()
+    edges = lines_through(cone, n=60, seed=11, reach=1.0)
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect(edge_mode=first)
+    moved = scenes.markers()[0]
+    moved.rotation_euler = (1, 2, 3)  # a user's change to an old marker does not survive
+    bpy.ops.object.cone_intersect(edge_mode=second, display_type="SPHERE")
+    found = scenes.markers()
+    assert_same_points(marker_points(found), analytic(cone, edges, edge_mode=second)[0])
+    assert {m.empty_display_type for m in found} == {"SPHERE"}
+    assert all(np.allclose(m.matrix_world.to_3x3(), np.eye(3)) for m in found)
+    assert len({m.name for m in found}) == len(found)

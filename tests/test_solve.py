@@ -1,0 +1,158 @@
+"""solve(): every (batch, cone) pair in the cone's local frame, culled by a bounding test, hits
+in flat world-space arrays; merge() of close hits. Pure numpy: no bpy needed."""
+
+import math
+
+import numpy as np
+import pytest
+
+from addon.cones import SceneCone
+from addon.lines import LineBatch
+from addon.solve import merge, solve
+from addon.solver import Cone, Kind, intersect
+
+
+def scene_cone(cone, matrix=None, name="Cone"):
+    return SceneCone(name, "MARKED", cone, np.eye(4) if matrix is None else matrix, None, None, "")
+
+
+def batch(origins, directions, t_min=0.0, t_max=1.0, name="Edges"):
+    origins = np.asarray(origins, float).reshape(-1, 3)
+    n = len(origins)
+    return LineBatch(name, origins, np.asarray(directions, float).reshape(-1, 3),
+                     np.full(n, t_min), np.full(n, t_max), np.arange(n, dtype=np.int64))
+
+
+def similarity(seed):
+    rng = np.random.default_rng(seed)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    m = np.eye(4)
+    m[:3, :3] = 1.7 * q
+    m[:3, 3] = rng.normal(size=3) * 5
+    return m
+
+
+def random_lines(n, seed, spread=3.0):
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(n, 3)) * spread, rng.normal(size=(n, 3)) * spread
+
+
+def test_similarity_transformed_cone_gives_the_world_cones_hits():
+    local = Cone((0, 0, 1), (0, 0, -1), math.atan(0.5), height=2.0)
+    m = similarity(1)
+    world = Cone(m[:3, :3] @ local.vertex + m[:3, 3], m[:3, :3] @ local.axis, local.angle,
+                 height=2.0 * 1.7)
+    o, d = random_lines(2000, 2)
+    o = o + m[:3, 3]
+    table = solve([scene_cone(local, m)], [batch(o, d, -math.inf, math.inf)])
+    want = intersect(world, o, d)
+    rows, ends = np.nonzero(np.isfinite(want.t))
+    assert len(table) == len(rows) > 100
+    np.testing.assert_allclose(table.t, want.t[rows, ends], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(table.points, want.points[rows, ends], atol=1e-9)
+    assert table.index.tolist() == rows.tolist()
+    assert table.pairs.tolist() == [[len(rows)]] and table.lines == 2000
+
+
+def test_non_uniform_scale_and_shear_keep_t_and_put_points_on_the_local_cone():
+    local = Cone((0, 0, 0), (0, 0, 1), 0.4, height=3.0, h_min=0.5, capped=False)
+    m = np.array([[2.0, 0.3, 0, 1], [0, 0.5, 0.2, -2], [0.1, 0, 3.0, 4], [0, 0, 0, 1]])
+    o, d = random_lines(3000, 3)
+    o = o + m[:3, 3]
+    table = solve([scene_cone(local, m)], [batch(o, d, -math.inf, math.inf)])
+    inverse = np.linalg.inv(m)
+    want = intersect(local, o @ inverse[:3, :3].T + inverse[:3, 3], d @ inverse[:3, :3].T)
+    assert len(table) == int(np.isfinite(want.t).sum()) > 100
+    np.testing.assert_allclose(table.t, want.t[np.isfinite(want.t)])
+    p = table.points @ inverse[:3, :3].T + inverse[:3, 3]
+    rho = np.linalg.norm(p[:, :2], axis=1)
+    np.testing.assert_allclose(rho, p[:, 2] * local.slope, atol=1e-9)
+    assert ((p[:, 2] >= 0.5 - 1e-9) & (p[:, 2] <= 3.0 + 1e-9)).all()
+
+
+def test_culled_pairs_lose_no_hit():
+    cones = [scene_cone(Cone((x, 0, 1), (0, 0, -1), 0.5, height=2.0), name=f"C{x}")
+             for x in range(0, 40, 4)]
+    starts = np.random.default_rng(4).uniform((-2, -2, -2), (42, 2, 2), size=(5000, 3))
+    ends = starts + np.random.default_rng(5).normal(size=(5000, 3))
+    table = solve(cones, [batch(starts, ends - starts)])
+    for ci, sc in enumerate(cones):
+        want = intersect(sc.cone, starts, ends - starts, 0.0, 1.0)
+        assert table.pairs[ci, 0] == int(np.isfinite(want.t).sum()) > 0
+        np.testing.assert_allclose(np.sort(table.t[table.cone == ci]),
+                                   np.sort(want.t[np.isfinite(want.t)]))
+
+
+def test_a_batch_far_from_a_finite_cone_is_not_solved():
+    far = batch([(100.0, 0, 0)], [(1.0, 0, 0)])
+    table = solve([scene_cone(Cone((0, 0, 1), (0, 0, -1), 0.5, height=2.0))], [far])
+    assert len(table) == 0 and table.pairs.tolist() == [[0]]
+
+
+def test_segment_on_a_generator_marks_both_finite_ends_and_ray_from_vertex_its_start():
+    cone = Cone((0, 0, 0), (0, 0, 1), math.atan(0.5), height=2.0, capped=False)
+    along = batch([(0, 0, 0)], [(0.5, 0, 1)], 0.0, 10.0)
+    table = solve([scene_cone(cone)], [along])
+    assert table.kind.tolist() == [Kind.SEGMENT, Kind.SEGMENT]
+    np.testing.assert_allclose(table.t, [0.0, 2.0], atol=1e-12)
+    infinite = Cone((0, 0, 0), (0, 0, 1), math.atan(0.5))
+    table = solve([scene_cone(infinite)], [batch([(0, 0, 0)], [(0.5, 0, 1)], -1.0, math.inf)])
+    assert table.kind.tolist() == [Kind.SEGMENT] and table.t.tolist() == [0.0]
+
+
+def test_tangent_line_marks_its_touch_point():
+    cone = Cone((0, 0, 0), (0, 0, 1), math.atan(0.5))
+    table = solve([scene_cone(cone)], [batch([(0.5, -3, 1)], [(0, 1, 0)], -math.inf, math.inf)])
+    assert table.kind.tolist() == [Kind.TANGENT]
+    np.testing.assert_allclose(table.points, [(0.5, 0, 1)], atol=1e-7)
+
+
+def test_every_cone_meets_every_batch_and_the_table_says_which():
+    cones = [scene_cone(Cone((0, 0, 0), (0, 0, 1), 0.5), name="A"),
+             scene_cone(Cone((0, 0, 10), (0, 0, -1), 0.5), name="B")]
+    batches = [batch([(-5, 0, 2)], [(1, 0, 0)], -math.inf, math.inf, "L1"),
+               batch([(-5, 0, 8), (-5, 0, 2)], [(1, 0, 0)] * 2, -math.inf, math.inf, "L2")]
+    table = solve(cones, batches)
+    assert table.pairs.tolist() == [[2, 4], [2, 4]]
+    rows = zip(table.cone.tolist(), table.batch.tolist(), table.index.tolist(), strict=True)
+    assert sorted(rows) == sorted(
+        [(0, 0, 0)] * 2 + [(0, 1, 0)] * 2 + [(0, 1, 1)] * 2 + [(1, 0, 0)] * 2 + [(1, 1, 0)] * 2
+        + [(1, 1, 1)] * 2)
+
+
+def test_no_batches_or_cones_give_an_empty_table():
+    assert len(solve([], [batch([(0, 0, 0)], [(1, 0, 0)])])) == 0
+    assert len(solve([scene_cone(Cone((0, 0, 0), (0, 0, 1), 0.5))], [])) == 0
+
+
+def test_merge_joins_close_hits_of_one_cone_only():
+    cones = [scene_cone(Cone((0, 0, 0), (0, 0, 1), 0.5), name="A"),
+             scene_cone(Cone((0, 0, 0.001), (0, 0, 1), 0.5), name="B")]
+    lines = batch([(-5, 0, 2), (-5, 0.001, 2), (-5, 0.002, 2)], [(1, 0, 0)] * 3, -math.inf,
+                  math.inf)
+    table = solve(cones, [lines])
+    assert len(table) == 12
+    merged = merge(table, 0.0015)  # chained: 0 - 0.001 - 0.002 are one cluster per rim point
+    assert len(merged) == 4
+    assert sorted(merged.cone.tolist()) == [0, 0, 1, 1]
+    left = merged.points[(merged.cone == 0) & (merged.points[:, 0] < 0)]
+    np.testing.assert_allclose(left[:, 1], [0.001], atol=1e-12)
+    assert len(merge(table, 0.0)) == 12
+    assert len(merge(table, 1e-4)) == 12
+
+
+@pytest.mark.parametrize("distance", [0.05, 0.3])
+def test_merge_makes_one_marker_per_chain_of_close_hits(distance):
+    cone = Cone((0, 0, 0), (0, 0, 1), 0.5)
+    o, d = random_lines(400, 7, spread=1.0)
+    table = solve([scene_cone(cone)], [batch(o, d, -math.inf, math.inf)])
+    merged = merge(table, distance)
+    # Brute force single linkage: connected components of the "closer than" graph.
+    close = np.linalg.norm(table.points[:, None] - table.points[None], axis=2) < distance
+    label = np.arange(len(table))
+    for _ in range(len(table)):
+        label = np.where(close, label[None, :], len(table)).min(axis=1)
+    groups = np.unique(label)
+    assert 0 < len(merged) == len(groups) < len(table)
+    means = np.array([table.points[label == g].mean(axis=0) for g in groups])
+    np.testing.assert_allclose(merged.points, means, atol=1e-12)
