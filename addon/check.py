@@ -1,0 +1,738 @@
+"""The batch scene checker: every cone of every .blend, solved exactly and held to the raycast.
+
+    python -m addon.check [options] FILE.blend|DIR ...          (a Python with the bpy module)
+    blender --background --factory-startup --python addon/check.py -- [options] FILE.blend|DIR ...
+    python -m addon.check merge REPORT.json ... [--json ALL.json] [--junit ALL.xml]
+
+Both invocations take the same options and print the same table; exit code 0 when every file
+passes, 1 when any fails, 2 when any is an error (an error outranks a fail; bad usage is 2 too).
+
+Per file, in its active scene: the cones are the objects addon.cones.read_cone accepts (mesh
+cones, spots, cone empties, marked objects); the line sources are all other meshes and empties
+of the view layer (or only those in --collection), read as the operator reads them (the same
+split_selection / read_lines / solve code). The analytic hits are compared with Blender's mesh
+raycast through addon.raycast.verify_pairs (its faceting-aware tolerance, times
+--tolerance-scale; spots and cone empties against a proxy of --proxy-sides sides), and their
+counts per cone with the scene's stored expectations, if any:
+
+    scene["cone_hits_expected"] = '{"<cone object name>": <hit count>, ...}'   (a JSON string)
+
+where a hit is one marker the operator would make (a crossing or a touch is one, a line lying on
+the surface two: its finite ends). A file passes when the raycast agrees (grazing lines aside)
+and the counts match; a scene without cones or lines passes with zero hits and a note.
+
+Files are never modified. Copies, each written with save_as_mainfile(copy=True):
+- --save-markers DIR: the scene plus its markers (collection "Cone Hits"), at DIR/<path>;
+- --write-expectations: the scene with scene["cone_hits_expected"] set to the counts just found,
+  at <file>.expected.blend beside the original, or at OUTPUT_DIR/<path> with --output-dir;
+where <path> is the file's path relative to the deepest folder holding all the files checked
+(before sharding, so shards agree). A copy that would land on its original is an error.
+
+Safety. Every file is opened in a separate checker process (--jobs of them, each checks many
+files in turn; --isolate: a fresh process per file) with
+open_mainfile(load_ui=False, use_scripts=False), after switching the auto-run preference off,
+and Blender workers start with --factory-startup --disable-autoexec: no text block, driver or
+other Python stored in a file runs, whatever the user's preferences say. If a process crashes
+or exceeds --timeout, only the file it was on becomes an error row; the others go on. Missing,
+unreadable, truncated and non-.blend files are error rows with the reason.
+
+Scale. --shard K/N checks every N-th file of the sorted list starting at the K-th (1 <= K <= N),
+so N independent jobs (a Slurm array, Flamenco, Deadline) split any file list the same way;
+`merge` adds their JSON reports up to the report and exit code of one big run.
+"""
+
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+if __name__ == "__main__" and not __package__:
+    # Run as a file (blender --python addon/check.py): import this module again as part of the
+    # addon package, so that its relative imports work, and run it from there.
+    sys.path.insert(0, ROOT)
+    from addon.check import main
+
+    sys.exit(main())
+
+import argparse  # noqa: E402 - after the bootstrap above
+import collections  # noqa: E402
+import contextlib  # noqa: E402
+import json  # noqa: E402
+import selectors  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+
+from . import report  # noqa: E402
+
+EXPECTED_KEY = "cone_hits_expected"
+MARKERS_COLLECTION = "Cone Hits"
+# Progress goes to stderr from this many files on (below it the table itself is progress).
+PROGRESS_FROM = 5
+# Raycast disagreements listed per (cone, source) pair in a report; the counts cover them all.
+MAX_LINES_LISTED = 10
+# How much of a dead checker process's output goes into its file's error reason.
+LOG_LINES, LOG_CHARS = 3, 400
+
+
+HELP_DESCRIPTION = """\
+Check .blend files. In each file's scene, every cone (mesh cone, spot light, cone empty, or an
+object marked as a cone) is intersected exactly with every line source (mesh edges, empties)
+that is not a cone, as the Cone Intersect operator would; the hits are compared with Blender's
+mesh raycast (faceting-aware tolerance; near-tangent lines count as "grazing", not failures) and
+their number per cone with the counts stored in the scene, if any:
+    scene["cone_hits_expected"] = '{"<cone object name>": <hit count>, ...}'
+A file passes when both agree; a scene without cones or lines passes with a note.
+
+Exit code: 0 all files pass, 1 a file fails, 2 a file could not be checked (an error outranks
+a fail; usage errors are 2 too). Files are opened with their scripts disabled and never
+modified, in Blender processes apart from this one: a crash costs only the file it was on."""
+
+HELP_EPILOG = """\
+copies (never over the original):
+  --save-markers DIR      DIR/<path> with the markers in collection "Cone Hits"
+  --write-expectations    <file>.expected.blend, or OUTPUT_DIR/<path> with --output-dir
+  <path>: the file's path below the deepest folder that holds all the files checked.
+
+many files:
+  {prog} --shard K/N ... --json part-K.json     (K = 1..N, e.g. a Slurm array task)
+  {prog} merge part-*.json --json all.json [--junit all.xml]
+  The merged report and exit code are those of one run over all the files."""
+
+
+class Interrupted(Exception):
+    """SIGTERM (a scheduler cancelling the job) or Ctrl+C: report what is done and stop."""
+
+
+def _in_blender_binary() -> bool:
+    bpy = sys.modules.get("bpy")
+    return bpy is not None and bool(bpy.app.binary_path)
+
+
+def _command_line() -> list[str]:
+    if _in_blender_binary():
+        # Blender keeps its own arguments; the script's come after "--".
+        return sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+    return sys.argv[1:]
+
+
+def _prog() -> str:
+    if _in_blender_binary():
+        return "blender --background --factory-startup --python addon/check.py --"
+    return "python -m addon.check"
+
+
+# ------------------------------------------------------------------------------ command line
+
+
+def _shard(text: str) -> tuple[int, int]:
+    try:
+        k, n = (int(part) for part in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected K/N, got {text!r}") from None
+    if not 1 <= k <= n:
+        raise argparse.ArgumentTypeError(f"need 1 <= K <= N, got {text!r}")
+    return k, n
+
+
+def _positive(kind):
+    def parse(text):
+        value = kind(text)
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+        return value
+
+    return parse
+
+
+def _cores() -> int:
+    # The cores this process may run on: a batch scheduler (Slurm, cgroups) may grant fewer
+    # than the machine has.
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=_prog(), formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=HELP_DESCRIPTION, epilog=HELP_EPILOG.format(prog=_prog()))
+    parser.add_argument("files", nargs="*", metavar="FILE",
+                        help=".blend files, or folders: every .blend inside (see --recursive)")
+    parser.add_argument("--recursive", action="store_true",
+                        help="folders: also the .blend files in their subfolders")
+    parser.add_argument("--collection", metavar="NAME",
+                        help="line sources only from this collection (cones from the whole "
+                        "scene); a file without it is an error")
+    parser.add_argument("--edge-mode", choices=("SEGMENT", "RAY", "LINE"), default="SEGMENT",
+                        help="a mesh edge is the segment, a ray from its first vertex through "
+                        "the second, or the infinite line (default SEGMENT)")
+    parser.add_argument("--empty-mode", choices=("RAY", "LINE"), default="RAY",
+                        help="an empty is a ray along its axis or the whole line (default RAY)")
+    parser.add_argument("--empty-axis", choices=("X", "Y", "Z", "-X", "-Y", "-Z"), default="Z",
+                        help="the empty's local axis (default Z)")
+    parser.add_argument("--proxy-sides", type=_positive(int), default=256, metavar="N",
+                        help="sides of the proxy mesh that spots, cone empties and marked cones "
+                        "are raycast against (default 256)")
+    parser.add_argument("--tolerance-scale", type=_positive(float), default=1.0,
+                        metavar="S", help="multiply the raycast tolerance (default 1)")
+    parser.add_argument("--write-expectations", action="store_true",
+                        help="write a copy of each file with the counts found as its stored "
+                        "expectations (FILE.expected.blend, or under --output-dir)")
+    parser.add_argument("--output-dir", metavar="DIR",
+                        help="where --write-expectations puts its copies (same relative layout)")
+    parser.add_argument("--save-markers", metavar="DIR",
+                        help="write a copy of each file with its markers added into DIR")
+    parser.add_argument("--marker-type", choices=("EMPTY", "VERTICES"), default="EMPTY",
+                        help="markers of --save-markers: one empty per hit or one vertex mesh")
+    parser.add_argument("--json", metavar="PATH", help="write the JSON report here")
+    parser.add_argument("--junit", metavar="PATH", help="write JUnit XML here")
+    parser.add_argument("--jobs", type=_positive(int), default=_cores(), metavar="N",
+                        help="checker processes in parallel (default: the cores this process "
+                        f"may use, here {_cores()})")
+    parser.add_argument("--isolate", action="store_true",
+                        help="a fresh checker process for each file")
+    parser.add_argument("--timeout", type=_positive(float), metavar="SECONDS",
+                        help="a file taking longer is an error (its process is killed)")
+    parser.add_argument("--shard", type=_shard, metavar="K/N",
+                        help="check only the K-th of N interleaved slices of the sorted files")
+    # The checker processes this one starts (see _Worker); not for users.
+    parser.add_argument("--worker", metavar="OPTIONS_JSON", help=argparse.SUPPRESS)
+    parser.add_argument("--result-fd", type=int, help=argparse.SUPPRESS)
+    return parser
+
+
+def build_merge_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=_prog() + " merge",
+        description="Combine JSON reports (e.g. of --shard runs) into one: same table, summary "
+        "and exit code as one run over all their files. A report that cannot be read counts "
+        "as an error row.")
+    parser.add_argument("reports", nargs="+", metavar="REPORT.json")
+    parser.add_argument("--json", metavar="PATH", help="write the combined JSON report here")
+    parser.add_argument("--junit", metavar="PATH", help="write combined JUnit XML here")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = _command_line() if argv is None else argv
+    try:
+        if argv[:1] == ["merge"]:
+            return _merge(build_merge_parser().parse_args(argv[1:]))
+        args = build_parser().parse_args(argv)
+        if args.worker is not None:
+            return _worker(json.loads(args.worker), args.result_fd)
+        return _check(args)
+    except SystemExit as exc:  # argparse: --help is 0, bad usage 2
+        return exc.code if isinstance(exc.code, int) else 2
+    except Exception:
+        # Blender's --python exits 0 after an uncaught exception: never let one through.
+        traceback.print_exc()
+        return 2
+
+
+# ---------------------------------------------------------------------------------- the files
+
+
+def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict]]:
+    """(the .blend files, error rows for arguments that are neither a file nor a folder)."""
+    files, errors = [], []
+    for argument in arguments:
+        if os.path.isdir(argument):
+            for folder, subfolders, names in os.walk(argument):
+                subfolders.sort()
+                files += [os.path.join(folder, n) for n in sorted(names) if n.endswith(".blend")]
+                if not recursive:
+                    break
+        elif os.path.isfile(argument):
+            files.append(argument)
+        else:
+            errors.append(report.error_row(argument, "no such file or folder"))
+    return files, errors
+
+
+def _unique_sorted(files: list[str]) -> list[str]:
+    # Sorted by absolute path, so that every shard of a job array sees the same list.
+    seen, unique = set(), []
+    for path in sorted(files, key=os.path.abspath):
+        real = os.path.realpath(path)
+        if real not in seen:
+            seen.add(real)
+            unique.append(path)
+    return unique
+
+
+def _copy_paths(files: list[str], args) -> dict[str, dict]:
+    """Per file, where its copies go (see the module docstring)."""
+    if not files or not (args.save_markers or args.write_expectations):
+        return {}
+    base = os.path.commonpath([os.path.dirname(os.path.abspath(p)) for p in files])
+    paths = {}
+    for path in files:
+        relative = os.path.relpath(os.path.abspath(path), base)
+        paths[path] = {
+            "markers": os.path.abspath(os.path.join(args.save_markers, relative))
+            if args.save_markers else None,
+            "expectations": (os.path.abspath(os.path.join(args.output_dir, relative))
+                             if args.output_dir else
+                             os.path.splitext(os.path.abspath(path))[0] + ".expected.blend")
+            if args.write_expectations else None,
+        }
+    return paths
+
+
+# ---------------------------------------------------------------------------- the main process
+
+
+def _check(args) -> int:
+    if not args.files:
+        build_parser().error("no files given")
+    if args.output_dir and not args.write_expectations:
+        build_parser().error("--output-dir is where --write-expectations writes: give both")
+    started = time.monotonic()
+    files, missing = _expand(args.files, args.recursive)
+    files = _unique_sorted(files)
+    copies = _copy_paths(files, args)
+    # Missing paths are part of the list too: a shard owns them and reports them once.
+    items = sorted([(os.path.abspath(p), p, None) for p in files]
+                   + [(os.path.abspath(r["path"]), r["path"], r) for r in missing],
+                   key=lambda item: item[0])
+    if not items:
+        print("no .blend files to check", file=sys.stderr)
+        return 2
+    if args.shard:
+        k, n = args.shard
+        items = items[k - 1::n]
+        if not items:
+            # More shards than files: this one has nothing to do, which is not a failure.
+            print(f"shard {k}/{n}: no files in this slice", file=sys.stderr)
+            _write_reports(args, [])
+            return 0
+    rows: list[dict | None] = [row for _, _, row in items]
+    tasks = collections.deque(
+        {"index": i, "path": os.path.abspath(path), "display": path, **copies.get(path, {})}
+        for i, (_, path, row) in enumerate(items) if row is None)
+    table = report.Table([path for _, path, _ in items], sys.stdout)
+    printed = finished = 0
+
+    def done(index, row):
+        nonlocal printed, finished
+        rows[index] = row
+        finished += 1
+        if len(rows) >= PROGRESS_FROM:
+            print(f"[{finished}/{len(rows)} {time.monotonic() - started:.0f} s] "
+                  f"{row['path']}: {row['status']}", file=sys.stderr, flush=True)
+        # Rows in the order of the file list, each as soon as those before it are done.
+        while printed < len(rows) and rows[printed] is not None:
+            table.row(rows[printed])
+            printed += 1
+
+    for index, row in enumerate(list(rows)):
+        if row is not None:
+            done(index, row)
+    options = {key: getattr(args, key) for key in (
+        "collection", "edge_mode", "empty_mode", "empty_axis", "proxy_sides", "tolerance_scale",
+        "marker_type")}
+    previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+    try:
+        _Pool(options, args.jobs, args.isolate, args.timeout).run(tasks, done)
+    except (Interrupted, KeyboardInterrupt):
+        for i, row in enumerate(rows):
+            if row is None:
+                done(i, report.error_row(items[i][1], "not checked: the run was interrupted"))
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    table.summary(rows, time.monotonic() - started)
+    _write_reports(args, rows)
+    return report.exit_code(rows)
+
+
+def _raise_interrupted(signum, frame):
+    raise Interrupted
+
+
+def _write_reports(args, rows):
+    if args.json:
+        report.write_json(args.json, rows)
+    if args.junit:
+        report.write_junit(args.junit, rows)
+
+
+def _merge(args) -> int:
+    rows = []
+    for path in args.reports:
+        try:
+            rows += report.read_json(path)
+        except (OSError, ValueError) as exc:
+            rows.append(report.error_row(path, f"not a readable check report: {exc}"))
+    table = report.Table([row["path"] for row in rows], sys.stdout)
+    for row in rows:
+        table.row(row)
+    table.summary(rows)
+    _write_reports(args, rows)
+    return report.exit_code(rows)
+
+
+def _worker_command(options: dict) -> tuple[list[str], dict]:
+    """How to start a checker process like this one (same Blender or same Python)."""
+    env = dict(os.environ)
+    if _in_blender_binary():
+        import bpy
+
+        command = [bpy.app.binary_path, "--background", "--factory-startup",
+                   "--disable-autoexec", "-noaudio", "--python-exit-code", "2",
+                   "--python", os.path.join(ROOT, "addon", "check.py"), "--"]
+    else:
+        command = [sys.executable, "-m", f"{__package__}.check"]
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [ROOT, env.get("PYTHONPATH")]))
+    return [*command, "--worker", json.dumps(options)], env
+
+
+class _Worker:
+    """One checker process: tasks go in as JSON lines on its stdin, results come back as JSON
+    lines on a pipe of their own (Blender prints to stdout, which goes to a log)."""
+
+    def __init__(self, command, env):
+        read_fd, write_fd = os.pipe()
+        self.log = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the process
+        self.proc = subprocess.Popen(
+            [*command, "--result-fd", str(write_fd)], stdin=subprocess.PIPE, stdout=self.log,
+            stderr=subprocess.STDOUT, pass_fds=(write_fd,), env=env, cwd=ROOT)
+        os.close(write_fd)
+        self.fd = read_fd
+        self.buffer = b""
+        self.ready = False
+        self.task = None
+        self.since = 0.0
+        self.timed_out = False
+
+    def send(self, task):
+        self.task, self.since = task, time.monotonic()
+        # If it died, the end of its result pipe reports that.
+        with contextlib.suppress(BrokenPipeError):
+            self.proc.stdin.write((json.dumps(task) + "\n").encode())
+            self.proc.stdin.flush()
+
+    def close_input(self):
+        with contextlib.suppress(BrokenPipeError):
+            self.proc.stdin.close()
+
+    def messages(self, data: bytes):
+        self.buffer += data
+        *lines, self.buffer = self.buffer.split(b"\n")
+        return [json.loads(line) for line in lines if line.strip()]
+
+    def death(self) -> str:
+        """Why the process ended, with the last lines it printed (on one line)."""
+        code = self.proc.wait()
+        self.log.seek(0)
+        lines = [" ".join(line.split()) for line in
+                 self.log.read().decode(errors="replace").splitlines() if line.strip()]
+        self.log.close()
+        how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit code {code}"
+        tail = " | ".join(lines[-LOG_LINES:])[-LOG_CHARS:]
+        return how + (f"; it last printed: {tail}" if tail else "")
+
+
+class _Pool:
+    """Up to `jobs` workers; each gets the next file when it has sent the last one's row."""
+
+    def __init__(self, options, jobs, isolate, timeout):
+        self.command, self.env = _worker_command(options)
+        self.jobs, self.isolate, self.timeout = jobs, isolate, timeout
+
+    def _wait(self, workers) -> float | None:
+        """How long to wait for a worker: until the nearest --timeout deadline, if any."""
+        deadlines = [w.since + self.timeout for w in workers
+                     if w.task and self.timeout and not w.timed_out]
+        return max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
+
+    def run(self, tasks: collections.deque, done) -> None:
+        selector = selectors.DefaultSelector()
+        workers: list[_Worker] = []
+        ever_ready, startup_failures = False, 0
+
+        def start():
+            worker = _Worker(self.command, self.env)
+            selector.register(worker.fd, selectors.EVENT_READ, worker)
+            workers.append(worker)
+
+        def feed(worker):
+            if tasks:
+                worker.send(tasks.popleft())
+            if self.isolate or not tasks:
+                worker.close_input()  # the worker ends after its last row
+
+        def ended(worker):
+            nonlocal startup_failures
+            selector.unregister(worker.fd)
+            os.close(worker.fd)
+            workers.remove(worker)
+            why = worker.death()
+            if worker.task:
+                if worker.timed_out:
+                    why = f"timed out after {self.timeout:g} s; killed"
+                done(worker.task["index"], report.error_row(
+                    worker.task["display"],
+                    f"the checker process ended while checking this file ({why})"))
+            if not worker.ready:
+                startup_failures += 1
+                # None ever came up (no bpy, a broken add-on): nor will the next one.
+                if not ever_ready and (startup_failures >= 2 or not workers):
+                    while tasks:
+                        task = tasks.popleft()
+                        done(task["index"], report.error_row(
+                            task["display"], f"could not start a checker process ({why})"))
+            if tasks and len(workers) < self.jobs:
+                start()
+
+        try:
+            for _ in range(min(self.jobs, len(tasks))):
+                start()
+            while workers:
+                for key, _ in selector.select(timeout=self._wait(workers)):
+                    worker = key.data
+                    data = os.read(worker.fd, 1 << 16)
+                    if not data:
+                        ended(worker)
+                        continue
+                    for message in worker.messages(data):
+                        if message.get("ready"):
+                            worker.ready = ever_ready = True
+                            feed(worker)
+                            continue
+                        task, worker.task = worker.task, None
+                        done(task["index"], message)
+                        if not self.isolate:
+                            feed(worker)
+                if self.timeout:
+                    now = time.monotonic()
+                    for worker in workers:
+                        if worker.task and not worker.timed_out and (
+                                now - worker.since >= self.timeout):
+                            worker.timed_out = True
+                            worker.proc.kill()  # its pipe's end then reports the file
+        finally:
+            for worker in workers:
+                worker.proc.kill()
+                worker.proc.wait()
+                os.close(worker.fd)
+                worker.log.close()
+
+
+# ------------------------------------------------------------------------------ the worker
+
+
+def _worker(options: dict, result_fd: int | None) -> int:
+    """Check the files named on stdin (JSON tasks) and send one JSON row each to result_fd.
+
+    Ends with os._exit: a bpy module that loaded certain files can hang in its exit handlers,
+    and everything worth keeping has been sent by then.
+    """
+    out = os.fdopen(result_fd if result_fd is not None else sys.stdout.fileno(), "w",
+                    encoding="utf-8", closefd=result_fd is not None)
+    import bpy
+
+    _distrust_scripts(bpy)
+    from . import register
+
+    register()
+    out.write(json.dumps({"ready": True}) + "\n")
+    out.flush()
+    tasks = (json.loads(line) for line in sys.stdin if line.strip())
+    for task in tasks:
+        row = check_file(task["path"], options, display=task.get("display"),
+                         markers=task.get("markers"), expectations=task.get("expectations"))
+        out.write(json.dumps(row, allow_nan=False) + "\n")
+        out.flush()
+    out.close()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def _distrust_scripts(bpy):
+    prefs = bpy.context.preferences.filepaths
+    # use_scripts=False on every open is the guard; the preference is switched off as well so
+    # that nothing that reloads a file with the preference's default can run a script.
+    prefs.use_scripts_auto_execute = False
+    # Copies are written next to other files: no FILE.blend1 backups of a previous copy.
+    prefs.save_version = 0
+
+
+class CheckError(Exception):
+    """A file that cannot be checked (its row becomes an error with this reason)."""
+
+
+def check_file(path: str, options: dict, *, display: str | None = None,
+               markers: str | None = None, expectations: str | None = None) -> dict:
+    """The report row of one file (needs bpy; replaces the open file)."""
+    import bpy
+
+    row = report.new_row(display or path)
+    started = time.perf_counter()
+    try:
+        if not os.access(path, os.R_OK):
+            raise CheckError("not readable (permission denied)")
+        bpy.context.preferences.filepaths.use_scripts_auto_execute = False
+        try:
+            bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
+        except RuntimeError as exc:
+            raise CheckError(_blender_message(exc)) from None
+        _check_scene(bpy, row, options, markers, expectations, path)
+    except CheckError as exc:
+        row.update(status="error", error=str(exc))
+    except Exception as exc:
+        traceback.print_exc()  # into the worker's log, for whoever debugs the checker
+        row.update(status="error", error=f"checker failed: {type(exc).__name__}: {exc}")
+    row["_seconds"] = time.perf_counter() - started
+    return report.clean(row)
+
+
+def _blender_message(exc: RuntimeError) -> str:
+    # "Error: Loading "x" failed: Failed to read blend file "x": Missing DNA block\n"
+    text = " ".join(str(exc).split())
+    return text.removeprefix("Error: ") or "Blender could not read the file"
+
+
+def _check_scene(bpy, row, options, markers_path, expectations_path, path):
+    import numpy as np
+
+    from .lines import read_lines
+    from .operators import split_selection
+    from .raycast import verify_pairs
+    from .solve import solve
+
+    scene = bpy.context.scene
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    cones, bad, others = split_selection(list(bpy.context.view_layer.objects), depsgraph)
+    if options.get("collection"):
+        collection = bpy.data.collections.get(options["collection"])
+        if collection is None:
+            raise CheckError(f"no collection named {options['collection']!r}")
+        members = {obj.name for obj in collection.all_objects}
+        others = [obj for obj in others if obj.name in members]
+    batches, skipped = read_lines(others, depsgraph, edge_mode=options["edge_mode"],
+                                  empty_mode=options["empty_mode"],
+                                  empty_axis=options["empty_axis"])
+    expected = _expectations(scene)
+    notes = [f"skipped cone {text}" for text in bad]
+    if bpy.app.autoexec_fail:
+        # Blender noticed Python in the file that would have run if scripts were trusted.
+        notes.append(f"its Python was not run ({bpy.app.autoexec_fail_message[:80]})")
+    notes += [f"skipped {count} {reason}" for reason, count in sorted(skipped.items())]
+    row.update(cones=len(cones), lines=sum(len(b) for b in batches), hits=0, raycast_hits=0,
+               grazing=0)
+    counts = {c.obj_name: 0 for c in cones}
+    table = None
+    if cones and batches:
+        table = solve(cones, batches)
+        per_cone = np.bincount(table.cone, minlength=len(cones))
+        counts = {c.obj_name: int(n) for c, n in zip(cones, per_cone, strict=True)}
+        results = verify_pairs(cones, batches, depsgraph, hits=table,
+                               proxy_sides=options["proxy_sides"],
+                               tolerance_scale=options["tolerance_scale"])
+        _raycast_summary(row, results)
+        row["hits"] = len(table)
+    else:
+        notes.insert(0, "nothing to check: " + (
+            "no cones" if not cones else "no lines") + " in the scene")
+    if expected is not None:
+        row["mismatches"] += _count_mismatches(counts, expected)
+    if row["mismatches"]:
+        row["status"] = "fail"
+    row["_note"] = "; ".join(notes) or None
+    if expectations_path:
+        _save_copy(bpy, path, expectations_path, scene, counts=counts)
+    if markers_path:
+        _save_copy(bpy, path, markers_path, scene, hits=(table, cones, batches),
+                   marker_type=options["marker_type"])
+
+
+def _expectations(scene):
+    text = scene.get(EXPECTED_KEY)
+    if text is None:
+        return None
+    try:
+        expected = json.loads(text)
+    except (TypeError, ValueError) as exc:
+        raise CheckError(f"scene[{EXPECTED_KEY!r}] is not a JSON string: {exc}") from None
+    if not (isinstance(expected, dict)
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in expected.values())):
+        raise CheckError(f"scene[{EXPECTED_KEY!r}] is not a JSON object of cone names to hit "
+                         "counts")
+    return expected
+
+
+def _count_mismatches(counts: dict, expected: dict) -> list[dict]:
+    mismatches = []
+    for name in sorted(set(counts) | set(expected)):
+        found, wanted = counts.get(name), expected.get(name)
+        if found == wanted:
+            continue
+        if found is None:
+            message = f"cone {name!r} is expected ({wanted} hits) but is not a cone in the scene"
+        elif wanted is None:
+            message = f"cone {name!r} has {found} hits and no stored expectation"
+        else:
+            message = f"cone {name!r} has {found} hits, expected {wanted}"
+        mismatches.append({"check": "expected_hits", "cone": name, "expected": wanted,
+                           "hits": found, "message": message})
+    return mismatches
+
+
+def _raycast_summary(row, results):
+    row["raycast_hits"] = sum(r.raycast_hits for r in results)
+    row["grazing"] = sum(r.grazing for r in results)
+    compared = [r for r in results if r.matched or r.out_of_tolerance]
+    if compared:
+        worst = max(compared, key=lambda r: r.max_deviation)
+        row["max_deviation"], row["tolerance"] = worst.max_deviation, worst.tolerance
+    for r in results:
+        if r.ok:
+            continue
+        bad = len(r.mismatches)
+        row["mismatches"].append({
+            "check": "raycast", "cone": r.cone, "source": r.source, "sides": r.sides,
+            "matched": r.matched, "out_of_tolerance": r.out_of_tolerance,
+            "unmatched_analytic": r.unmatched_analytic, "unmatched_raycast": r.unmatched_raycast,
+            "max_deviation": r.max_deviation, "tolerance": r.tolerance,
+            "worst_ratio": r.worst_ratio, "lines": r.mismatches[:MAX_LINES_LISTED],
+            "message": f"cone {r.cone!r} x {r.source!r}: {bad} of {r.lines} lines disagree "
+            f"with the raycast ({r.out_of_tolerance} hits out of tolerance, "
+            f"{r.unmatched_analytic} analytic and {r.unmatched_raycast} raycast hits "
+            "unmatched)"})
+
+
+def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_type="EMPTY"):
+    """Write a copy of the open file at target with the expectations or the markers added, and
+    put the open file back as it was (the next copy starts from the original scene)."""
+    if os.path.exists(target) and os.path.samefile(target, original):
+        raise CheckError(f"refusing to overwrite the original with a copy: {target}")
+    os.makedirs(os.path.dirname(target), exist_ok=True)
+    from . import markers
+
+    if counts is not None:
+        previous = scene.get(EXPECTED_KEY)
+        scene[EXPECTED_KEY] = json.dumps(counts, sort_keys=True)
+        bpy.ops.wm.save_as_mainfile(filepath=target, copy=True)
+        if previous is None:
+            del scene[EXPECTED_KEY]
+        else:
+            scene[EXPECTED_KEY] = previous
+        return
+    table, cones, batches = hits
+    collection = markers.ensure_collection(scene, MARKERS_COLLECTION)
+    markers.clear(collection)
+    if table is not None and len(table):
+        if marker_type == "VERTICES":
+            markers.add_vertices(table, cones, batches, collection)
+        else:
+            markers.add_empties(table, cones, batches, collection)
+    bpy.ops.wm.save_as_mainfile(filepath=target, copy=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,200 @@
+"""The batch checker's reports: the text table, the JSON report and JUnit XML (no bpy).
+
+A row is one checked file, a dict with exactly the keys of ROW_KEYS (the JSON format is public):
+
+    path, status ("pass" | "fail" | "error"), error (reason or None), cones, lines, hits,
+    raycast_hits, max_deviation, tolerance, grazing, mismatches (list of dicts, each naming its
+    "cone" and the "check" that failed: "expected_hits" or "raycast")
+
+plus private keys starting with "_" that only the text and JUnit outputs use (_note: why a pass
+has nothing to check; _seconds: time spent on the file). They are left out of the JSON, so a
+merged report (read back from JSON) simply has no notes or times.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import xml.etree.ElementTree as ET
+
+ROW_KEYS = ("path", "status", "error", "cones", "lines", "hits", "raycast_hits",
+            "max_deviation", "tolerance", "grazing", "mismatches")
+STATUSES = ("pass", "fail", "error")
+# An error outranks a fail (issue 5): CI sees "broken input" before "wrong answer".
+EXIT_CODES = {"pass": 0, "fail": 1, "error": 2}
+
+
+def new_row(path: str) -> dict:
+    return {"path": path, "status": "pass", "error": None, "cones": None, "lines": None,
+            "hits": None, "raycast_hits": None, "max_deviation": None, "tolerance": None,
+            "grazing": None, "mismatches": []}
+
+
+def error_row(path: str, reason: str) -> dict:
+    row = new_row(path)
+    row.update(status="error", error=reason)
+    return row
+
+
+def summary(rows: list[dict]) -> dict:
+    count = {status: sum(row["status"] == status for row in rows) for status in STATUSES}
+    return {"files": len(rows), "passed": count["pass"], "failed": count["fail"],
+            "errors": count["error"]}
+
+
+def exit_code(rows: list[dict]) -> int:
+    return max((EXIT_CODES[row["status"]] for row in rows), default=0)
+
+
+# ---------------------------------------------------------------------------------------- JSON
+
+
+def public(row: dict) -> dict:
+    return {key: row[key] for key in ROW_KEYS}
+
+
+def write_json(path: str, rows: list[dict]) -> None:
+    report = {"files": [public(row) for row in rows], "summary": summary(rows)}
+    _write_atomically(path, json.dumps(report, indent=1, allow_nan=False) + "\n")
+
+
+def read_json(path: str) -> list[dict]:
+    """The rows of a report written by write_json (ValueError when it is not one)."""
+    with open(path, encoding="utf-8") as f:
+        report = json.load(f)
+    if not isinstance(report, dict) or not isinstance(report.get("files"), list):
+        raise ValueError(f"{path}: not a cone-hits check report (no 'files' list)")
+    rows = report["files"]
+    for row in rows:
+        missing = [key for key in ROW_KEYS if key not in row]
+        if missing or row["status"] not in STATUSES:
+            raise ValueError(f"{path}: a row lacks {missing or 'a valid status'}: {row!r:.200}")
+    return rows
+
+
+def _write_atomically(path: str, text: str) -> None:
+    # A reader (a CI step, a merge of shards) never sees half a report.
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    partial = f"{path}.partial"
+    with open(partial, "w", encoding="utf-8") as f:
+        f.write(text)
+    os.replace(partial, path)
+
+
+# ---------------------------------------------------------------------------------------- text
+
+HEADER = ("file", "cones", "lines", "hits", "max dev / tol", "grazing", "status")
+
+
+def _number(value) -> str:
+    return "-" if value is None else str(value)
+
+
+def _deviation(row: dict) -> str:
+    if row["max_deviation"] is None:
+        return "-"
+    return f"{row['max_deviation']:.1e} / {row['tolerance']:.1e}"
+
+
+def _status(row: dict) -> str:
+    if row["status"] == "error":
+        return f"error: {row['error']}"
+    if row["status"] == "fail":
+        return f"FAIL: {'; '.join(m['message'] for m in row['mismatches'][:3])}" + (
+            f" (+{len(row['mismatches']) - 3} more)" if len(row["mismatches"]) > 3 else "")
+    return f"pass ({row['_note']})" if row.get("_note") else "pass"
+
+
+class Table:
+    """Rows printed as they come, with columns sized for the longest file name."""
+
+    def __init__(self, paths: list[str], stream):
+        self.width = max([len(HEADER[0]), *map(len, paths)])
+        self.stream = stream
+        self._line(HEADER)
+
+    def _line(self, cells):
+        file, cones, lines, hits, deviation, grazing, status = cells
+        self.stream.write(f"{file:<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
+                          f"{deviation:>17}  {grazing:>7}  {status}\n")
+        self.stream.flush()
+
+    def row(self, row: dict) -> None:
+        self._line((row["path"], _number(row["cones"]), _number(row["lines"]),
+                    _number(row["hits"]), _deviation(row), _number(row["grazing"]),
+                    _status(row)))
+
+    def summary(self, rows: list[dict], seconds: float | None = None) -> None:
+        s = summary(rows)
+        took = f" in {seconds:.1f} s" if seconds is not None else ""
+        files = "1 file" if s["files"] == 1 else f"{s['files']} files"
+        errors = "1 error" if s["errors"] == 1 else f"{s['errors']} errors"
+        self.stream.write(f"{files}{took}: {s['passed']} passed, {s['failed']} failed, "
+                          f"{errors}\n")
+        self.stream.flush()
+
+
+# --------------------------------------------------------------------------------------- JUnit
+
+
+def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> None:
+    """One test case per file (classname "cone_hits.check") and one per failing cone of a file
+    (classname: the file), so a CI's test view lists both the broken files and the cones."""
+    suite = ET.Element("testsuite", name=name)
+    cases = failures = errors = 0
+    total_time = 0.0
+    for row in rows:
+        seconds = row.get("_seconds") or 0.0
+        total_time += seconds
+        case = ET.SubElement(suite, "testcase", classname="cone_hits.check", name=row["path"],
+                             time=f"{seconds:.3f}")
+        cases += 1
+        if row["status"] == "error":
+            errors += 1
+            ET.SubElement(case, "error", message=row["error"] or "error", type="error").text = (
+                row["error"])
+        elif row["status"] == "fail":
+            failures += 1
+            messages = [m["message"] for m in row["mismatches"]]
+            ET.SubElement(case, "failure", message=messages[0] if messages else "fail",
+                          type="fail").text = "\n".join(messages)
+        elif row.get("_note"):
+            ET.SubElement(case, "system-out").text = row["_note"]
+        by_cone: dict[str, list[dict]] = {}
+        for mismatch in row["mismatches"]:
+            by_cone.setdefault(mismatch["cone"], []).append(mismatch)
+        for cone, mismatches in by_cone.items():
+            cone_case = ET.SubElement(suite, "testcase", classname=row["path"],
+                                      name=f"cone {cone}", time="0")
+            ET.SubElement(cone_case, "failure", message=mismatches[0]["message"],
+                          type="fail").text = "\n".join(
+                json.dumps(m, sort_keys=True) for m in mismatches)
+            cases += 1
+            failures += 1
+    suite.set("tests", str(cases))
+    suite.set("failures", str(failures))
+    suite.set("errors", str(errors))
+    suite.set("skipped", "0")
+    suite.set("time", f"{total_time:.3f}")
+    root = ET.Element("testsuites", name=name, tests=str(cases), failures=str(failures),
+                      errors=str(errors), time=f"{total_time:.3f}")
+    root.append(suite)
+    text = ET.tostring(root, encoding="unicode")
+    _write_atomically(path, '<?xml version="1.0" encoding="UTF-8"?>\n' + text + "\n")
+
+
+
+def clean(value):
+    """value with numpy scalars made plain and non-finite floats made strings ("inf", "nan"):
+    strict JSON has no infinities, and a t on an unbounded line can be one."""
+    if isinstance(value, dict):
+        return {str(k): clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return value

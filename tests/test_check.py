@@ -1,0 +1,487 @@
+"""The batch checker's real command line on good, failing, broken and hostile files.
+
+Every test runs the CLI in a subprocess, once per invocation that exists here:
+- "python": `python -m addon.check` with this Python, when it has the bpy module;
+- "blender": `blender --background --factory-startup --python addon/check.py --` with a real
+  Blender binary ($BLENDER, else /usr/bin/blender: Debian's 3.4.1).
+The test files are built by that same Blender (tests/hostile/make_files.py), in a temp folder.
+"""
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MAKE_FILES = os.path.join(ROOT, "tests", "hostile", "make_files.py")
+CHECK_PY = os.path.join(ROOT, "addon", "check.py")
+ROW_KEYS = {"path", "status", "error", "cones", "lines", "hits", "raycast_hits",
+            "max_deviation", "tolerance", "grazing", "mismatches"}
+SUMMARY_KEYS = {"files", "passed", "failed", "errors"}
+TIMEOUT = 300
+
+
+def _blender_binary():
+    path = os.environ.get("BLENDER", "/usr/bin/blender")
+    return path if os.path.isfile(path) and os.access(path, os.X_OK) else None
+
+
+def _inside_blender_binary():
+    return "bpy" in sys.modules and bool(sys.modules["bpy"].app.binary_path)
+
+
+def _python_has_bpy():
+    probe = subprocess.run([sys.executable, "-c", "import importlib.util as u; "
+                            "print(u.find_spec('bpy') is not None)"],
+                           capture_output=True, text=True, timeout=60)
+    return probe.stdout.strip() == "True"
+
+
+class Invocation:
+    """One way of running Blender code: the checker's CLI and the file builder."""
+
+    def __init__(self, name):
+        self.name = name
+        if name == "python":
+            self.check = [sys.executable, "-m", "addon.check"]
+            self.script = [sys.executable]
+            self.script_sep = []
+        else:
+            blender = _blender_binary()
+            self.check = [blender, "--background", "--factory-startup", "--python", CHECK_PY,
+                          "--"]
+            self.script = [blender, "--background", "--factory-startup", "--python"]
+            self.script_sep = ["--"]
+
+    def run_script(self, script, *args, env=None):
+        return subprocess.run([*self.script, script, *self.script_sep, *args], cwd=ROOT,
+                              capture_output=True, text=True, timeout=TIMEOUT, env=env)
+
+    def run(self, *args, env=None, cwd=ROOT):
+        return subprocess.run([*self.check, *map(str, args)], cwd=cwd, capture_output=True,
+                              text=True, timeout=TIMEOUT, env=env)
+
+
+def _invocation(name):
+    if name == "python" and _inside_blender_binary():
+        pytest.skip("pytest runs inside a Blender binary (its sys.executable is not it): the "
+                    "python -m invocation is tested by pytest in a Python with bpy")
+    if name == "python" and not _python_has_bpy():
+        pytest.skip(f"{sys.executable} has no bpy module")
+    if name == "blender" and not _blender_binary():
+        pytest.skip("no Blender binary ($BLENDER or /usr/bin/blender)")
+    return Invocation(name)
+
+
+@pytest.fixture(scope="module", params=["python", "blender"])
+def cli(request):
+    return _invocation(request.param)
+
+
+@pytest.fixture(scope="module")
+def files(cli, tmp_path_factory):
+    """The test files, built by the invocation's own Blender; the canary prefix beside them."""
+    folder = tmp_path_factory.mktemp(f"check-{cli.name}")
+    canary = str(folder / "canary")
+    built = cli.run_script(MAKE_FILES, str(folder / "files"), canary)
+    assert built.returncode == 0, built.stdout + built.stderr
+    return folder / "files", canary
+
+
+def _report(path):
+    with open(path, encoding="utf-8") as f:
+        report = json.load(f)
+    assert set(report) == {"files", "summary"}
+    assert set(report["summary"]) == SUMMARY_KEYS
+    for row in report["files"]:
+        assert set(row) == ROW_KEYS, row
+    return report
+
+
+def _rows(report):
+    return {os.path.basename(row["path"]): row for row in report["files"]}
+
+
+def _canaries(canary):
+    return [path for path in (canary + ".text", canary + ".driver") if os.path.exists(path)]
+
+
+def test_good_file_passes_with_exact_json_keys(cli, files, tmp_path):
+    folder, _ = files
+    result = cli.run(folder / "good.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    report = _report(tmp_path / "r.json")
+    assert report["summary"] == {"files": 1, "passed": 1, "failed": 0, "errors": 0}
+    row = report["files"][0]
+    assert (row["status"], row["error"], row["mismatches"]) == ("pass", None, [])
+    assert (row["cones"], row["lines"], row["hits"], row["raycast_hits"]) == (2, 5, 8, 8)
+    assert 0 < row["max_deviation"] <= row["tolerance"]
+    assert "1 file in" in result.stdout and ": 1 passed, 0 failed, 0 errors" in result.stdout
+
+
+def test_wrong_expectation_fails_naming_the_cone_in_json_and_junit(cli, files, tmp_path):
+    folder, _ = files
+    result = cli.run(folder / "failing.blend", folder / "good.blend", "--json",
+                     tmp_path / "r.json", "--junit", tmp_path / "r.xml")
+    assert result.returncode == 1, result.stdout + result.stderr
+    rows = _rows(_report(tmp_path / "r.json"))
+    assert rows["good.blend"]["status"] == "pass"
+    failing = rows["failing.blend"]
+    assert failing["status"] == "fail"
+    assert [(m["check"], m["cone"], m["expected"], m["hits"]) for m in failing["mismatches"]] == [
+        ("expected_hits", "Cone", 5, 6)]
+    assert "FAIL: cone 'Cone' has 6 hits, expected 5" in result.stdout
+    suite = ET.parse(tmp_path / "r.xml").getroot()
+    cases = suite.findall(".//testcase")
+    # One case per file and one per failing cone.
+    assert len(cases) == 3
+    failed = {(c.get("classname"), c.get("name")) for c in cases if c.find("failure") is not None}
+    assert failed == {("cone_hits.check", failing["path"]), (failing["path"], "cone Cone")}
+    assert suite.get("failures") == "2" and suite.get("errors") == "0"
+
+
+def test_a_raycast_disagreement_fails_the_file_naming_cone_and_source(cli, files, tmp_path):
+    folder, _ = files
+    # The 32-gon's hits lie up to ~3.5e-3 from the true cone's: a millionth of the faceting
+    # tolerance makes every compared hit a disagreement.
+    result = cli.run(folder / "good.blend", "--tolerance-scale", "1e-6", "--json",
+                     tmp_path / "r.json", "--junit", tmp_path / "r.xml")
+    assert result.returncode == 1, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    raycast = [m for m in row["mismatches"] if m["check"] == "raycast"]
+    assert {(m["cone"], m["source"]) for m in raycast} >= {("Cone", "Lines"), ("Cone", "Pointer")}
+    assert all(m["out_of_tolerance"] > 0 and m["lines"] for m in raycast)
+    assert "disagree with the raycast" in result.stdout
+    names = {c.get("name") for c in ET.parse(tmp_path / "r.xml").getroot().iter("testcase")}
+    assert "cone Cone" in names
+
+
+def test_broken_inputs_are_error_rows_and_the_rest_is_still_checked(cli, files, tmp_path):
+    folder, _ = files
+    missing = tmp_path / "missing.blend"
+    result = cli.run(folder / "truncated.blend", folder / "not_a_blend.blend", missing,
+                     folder / "good.blend", "--json", tmp_path / "r.json", "--junit",
+                     tmp_path / "r.xml")
+    assert result.returncode == 2, result.stdout + result.stderr
+    report = _report(tmp_path / "r.json")
+    rows = _rows(report)
+    assert rows["good.blend"]["status"] == "pass"
+    assert rows["truncated.blend"]["status"] == "error"
+    assert "Missing DNA block" in rows["truncated.blend"]["error"]
+    assert "not supported" in rows["not_a_blend.blend"]["error"]
+    assert rows["missing.blend"]["error"] == "no such file or folder"
+    assert report["summary"] == {"files": 4, "passed": 1, "failed": 0, "errors": 3}
+    errors = [c for c in ET.parse(tmp_path / "r.xml").getroot().iter("testcase")
+              if c.find("error") is not None]
+    assert len(errors) == 3
+
+
+def test_an_error_outranks_a_fail_in_the_exit_code(cli, files, tmp_path):
+    folder, _ = files
+    result = cli.run(folder / "failing.blend", folder / "truncated.blend")
+    assert result.returncode == 2, result.stdout + result.stderr
+
+
+def test_a_folder_means_every_blend_inside_and_recursive_its_subfolders(cli, files, tmp_path):
+    folder, _ = files
+    nested = tmp_path / "top"
+    (nested / "sub").mkdir(parents=True)
+    shutil.copy(folder / "good.blend", nested / "a.blend")
+    shutil.copy(folder / "empty.blend", nested / "sub" / "b.blend")
+    (nested / "notes.txt").write_text("not a scene")
+    flat = cli.run(nested, "--json", tmp_path / "flat.json")
+    deep = cli.run(nested, "--recursive", "--json", tmp_path / "deep.json")
+    assert flat.returncode == deep.returncode == 0, flat.stdout + deep.stdout
+    assert set(_rows(_report(tmp_path / "flat.json"))) == {"a.blend"}
+    assert set(_rows(_report(tmp_path / "deep.json"))) == {"a.blend", "b.blend"}
+
+
+def test_scene_without_cones_passes_with_zero_hits_and_a_note(cli, files, tmp_path):
+    folder, _ = files
+    result = cli.run(folder / "empty.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert (row["status"], row["cones"], row["hits"]) == ("pass", 0, 0)
+    assert "no cones" in result.stdout
+
+
+def test_collection_limits_the_line_sources_and_a_missing_one_is_an_error(cli, files, tmp_path):
+    folder, _ = files
+    # "Beams" holds only the edges: the pointer empty's two hits on the mesh cone drop out.
+    beams = cli.run(folder / "good.blend", "--collection", "Beams", "--json", tmp_path / "b.json")
+    row = _report(tmp_path / "b.json")["files"][0]
+    assert (row["lines"], row["hits"]) == (4, 6)
+    assert beams.returncode == 1  # the stored expectations count the pointer's hits too
+    absent = cli.run(folder / "good.blend", "--collection", "Nope", "--json", tmp_path / "n.json")
+    assert absent.returncode == 2
+    assert "no collection named 'Nope'" in _report(tmp_path / "n.json")["files"][0]["error"]
+
+
+def test_line_options_change_what_is_solved(cli, files, tmp_path):
+    folder, _ = files
+    # As infinite lines, the edges at z = 0 (two of them), z = -0.5 and z = 0.5 all cross the
+    # spot's upward cone (radius 1.09, 0.91 and 1.27 there, at |y| <= 0.9), and the two at z = 0
+    # and the one at z = -0.5 the mesh cone: 2 * 4 + 2 * 3, plus the pointer's two.
+    cli.run(folder / "good.blend", "--edge-mode", "LINE", "--json", tmp_path / "line.json")
+    row = _report(tmp_path / "line.json")["files"][0]
+    assert row["hits"] == 16
+    assert {(m["cone"], m["hits"]) for m in row["mismatches"]} == {("Cone", 8), ("Spot", 8)}
+    # Along its local X (world +X at z = 3) the pointer passes over the mesh cone's apex and
+    # through the spot's cone (radius 6 tan 20° = 2.18 at z = 3, around x = 5).
+    cli.run(folder / "good.blend", "--empty-axis", "X", "--json", tmp_path / "x.json")
+    row = _report(tmp_path / "x.json")["files"][0]
+    assert {(m["cone"], m["hits"]) for m in row["mismatches"]} == {("Cone", 4), ("Spot", 4)}
+
+
+def test_hostile_file_runs_none_of_its_python(cli, files, tmp_path):
+    folder, canary = files
+    result = cli.run(folder / "hostile.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert _report(tmp_path / "r.json")["files"][0]["hits"] == 8
+    assert "pass (its Python was not run (Driver " in result.stdout
+    assert _canaries(canary) == []
+
+
+def test_hostile_file_canary_is_live_when_scripts_are_trusted(cli, tmp_path):
+    """The control: opened the trusting way, the same file does write both canaries."""
+    canary = str(tmp_path / "control")
+    # Its own copy of the files, so that its canaries cannot be mistaken for the checker's.
+    assert cli.run_script(MAKE_FILES, str(tmp_path / "files"), canary).returncode == 0
+    hostile = tmp_path / "files" / "hostile.blend"
+    opener = tmp_path / "trusting_open.py"
+    opener.write_text(
+        "import os, sys, bpy\n"
+        "bpy.context.preferences.filepaths.use_scripts_auto_execute = True\n"
+        f"bpy.ops.wm.open_mainfile(filepath={str(hostile)!r}, use_scripts=True)\n"
+        "bpy.context.view_layer.update()\n"
+        "sys.stdout.flush()\n"
+        "os._exit(0)\n")
+    cli.run_script(str(opener))
+    assert sorted(_canaries(canary)) == [canary + ".driver", canary + ".text"]
+
+
+def _trusting_config(cli, tmp_path):
+    """A Blender user config folder whose saved preferences trust every file's scripts."""
+    config = tmp_path / "config"
+    config.mkdir()
+    env = dict(os.environ, BLENDER_USER_CONFIG=str(config))
+    script = tmp_path / "trust.py"
+    script.write_text(
+        "import bpy\n"
+        "bpy.context.preferences.filepaths.use_scripts_auto_execute = True\n"
+        "bpy.ops.wm.save_userpref()\n")
+    saved = subprocess.run([cli.check[0], "--background", "--python", str(script)], env=env,
+                           capture_output=True, text=True, timeout=TIMEOUT)
+    assert (config / "userpref.blend").exists(), saved.stdout + saved.stderr
+    return env
+
+
+def test_hostile_file_stays_inert_when_the_users_preferences_trust_scripts(cli, files,
+                                                                           tmp_path):
+    folder, canary = files
+    hostile = str(folder / "hostile.blend")
+    task = json.dumps({"index": 0, "path": hostile}) + "\n"
+    options = json.dumps({"collection": None, "edge_mode": "SEGMENT", "empty_mode": "RAY",
+                          "empty_axis": "Z", "proxy_sides": 256, "tolerance_scale": 1.0,
+                          "marker_type": "EMPTY"})
+    if cli.name == "python":
+        # The checker's own file-opening code, in a process that trusts scripts beforehand.
+        code = ("import bpy, json\n"
+                "bpy.context.preferences.filepaths.use_scripts_auto_execute = True\n"
+                "from addon.check import _worker\n"
+                f"_worker(json.loads({options!r}), None)\n")
+        result = subprocess.run([sys.executable, "-c", code], input=task, cwd=ROOT,
+                                capture_output=True, text=True, timeout=TIMEOUT)
+    else:
+        env = _trusting_config(cli, tmp_path)
+        control = subprocess.run([cli.check[0], "--background", hostile, "--python-expr",
+                                  "import bpy; bpy.context.view_layer.update()"],
+                                 env=env, capture_output=True, text=True, timeout=TIMEOUT)
+        assert sorted(_canaries(canary)) == [canary + ".driver", canary + ".text"], (
+            "control: these preferences should run the file's scripts\n" + control.stdout)
+        for path in _canaries(canary):
+            os.remove(path)
+        # A checker process without --factory-startup, so it loads those preferences ...
+        result = subprocess.run([cli.check[0], "--background", "--python", CHECK_PY, "--",
+                                 "--worker", options], input=task, env=env, cwd=ROOT,
+                                capture_output=True, text=True, timeout=TIMEOUT)
+        # ... and the whole CLI too.
+        full = subprocess.run([cli.check[0], "--background", "--python", CHECK_PY, "--",
+                               hostile], env=env, cwd=ROOT, capture_output=True, text=True,
+                              timeout=TIMEOUT)
+        assert full.returncode == 0, full.stdout + full.stderr
+    rows = [json.loads(line) for line in result.stdout.splitlines()
+            if line.startswith("{") and '"path"' in line]
+    assert [row["status"] for row in rows] == ["pass"], result.stdout + result.stderr
+    assert _canaries(canary) == []
+
+
+def test_write_expectations_writes_a_copy_that_passes_and_leaves_the_original(cli, files,
+                                                                             tmp_path):
+    folder, _ = files
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(folder / "failing.blend", work / "scene.blend")
+    before = hashlib.sha256((work / "scene.blend").read_bytes()).hexdigest()
+    result = cli.run(work / "scene.blend", "--write-expectations")
+    assert result.returncode == 1, result.stdout + result.stderr  # checked against the old ones
+    assert hashlib.sha256((work / "scene.blend").read_bytes()).hexdigest() == before
+    assert sorted(os.listdir(work)) == ["scene.blend", "scene.expected.blend"]
+    again = cli.run(work / "scene.expected.blend", "--json", tmp_path / "r.json")
+    assert again.returncode == 0, again.stdout + again.stderr
+    out = tmp_path / "out"
+    cli.run(work / "scene.blend", "--write-expectations", "--output-dir", out)
+    assert os.listdir(out) == ["scene.blend"]
+
+
+def test_save_markers_writes_a_copy_with_one_marker_per_hit(cli, files, tmp_path):
+    folder, _ = files
+    before = hashlib.sha256((folder / "good.blend").read_bytes()).hexdigest()
+    result = cli.run(folder / "good.blend", "--save-markers", tmp_path / "markers")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert hashlib.sha256((folder / "good.blend").read_bytes()).hexdigest() == before
+    copy = tmp_path / "markers" / "good.blend"
+    counter = tmp_path / "count.py"
+    counter.write_text(
+        "import os, sys, bpy\n"
+        f"bpy.ops.wm.open_mainfile(filepath={str(copy)!r}, load_ui=False, use_scripts=False)\n"
+        "c = bpy.data.collections['Cone Hits']\n"
+        "print('MARKERS', sorted(o['cone'] for o in c.objects if o.get('cone_hits')))\n"
+        "sys.stdout.flush()\n"
+        "os._exit(0)\n")
+    counted = cli.run_script(str(counter))
+    assert "MARKERS " + str(["Cone"] * 6 + ["Spot"] * 2) in counted.stdout, counted.stdout
+    # The markers are the add-on's own: checking the copy finds the same hits, no new lines.
+    again = cli.run(copy, "--json", tmp_path / "r.json")
+    assert again.returncode == 0
+    assert _report(tmp_path / "r.json")["files"][0]["lines"] == 5
+
+
+def test_jobs_and_isolate_give_the_rows_of_a_single_process(cli, files, tmp_path):
+    folder, _ = files
+    runs = {}
+    for name, extra in {"one": ["--jobs", "1"], "two": ["--jobs", "2"],
+                        "isolated": ["--jobs", "2", "--isolate"]}.items():
+        result = cli.run(folder, "--json", tmp_path / f"{name}.json", *extra)
+        assert result.returncode == 2, result.stdout + result.stderr
+        runs[name] = _report(tmp_path / f"{name}.json")
+        # The table lists the files in sorted order whatever the order they finished in.
+        listed = [line.split()[0] for line in result.stdout.splitlines()
+                  if line.startswith(str(folder))]
+        assert listed == sorted(listed) and len(listed) == 6
+        assert "[6/6 " in result.stderr  # progress, in the order the files finished
+    assert runs["one"]["files"] == runs["two"]["files"] == runs["isolated"]["files"]
+
+
+def test_shards_partition_the_files_and_merge_gives_the_one_run_report(cli, files, tmp_path):
+    folder, _ = files
+    whole = cli.run(folder, "--json", tmp_path / "all.json")
+    shards = [cli.run(folder, "--shard", f"{k}/3", "--json", tmp_path / f"s{k}.json")
+              for k in (1, 2, 3)]
+    parts = [_report(tmp_path / f"s{k}.json")["files"] for k in (1, 2, 3)]
+    assert sorted(len(p) for p in parts) == [2, 2, 2]
+    merged = cli.run("merge", *(tmp_path / f"s{k}.json" for k in (1, 2, 3)), "--json",
+                     tmp_path / "merged.json", "--junit", tmp_path / "merged.xml")
+    everything = _report(tmp_path / "all.json")
+    combined = _report(tmp_path / "merged.json")
+    assert combined["summary"] == everything["summary"]
+    assert sorted(r["path"] for r in combined["files"]) == sorted(
+        r["path"] for r in everything["files"])
+    assert merged.returncode == whole.returncode == max(s.returncode for s in shards) == 2
+    # More shards than files: the surplus ones are empty passes that merge to nothing.
+    empty = cli.run(folder, "--shard", "9/9", "--json", tmp_path / "s9.json")
+    assert empty.returncode == 0 and _report(tmp_path / "s9.json")["files"] == []
+    # The same summary line, but for the time a merge does not know.
+    assert merged.stdout.splitlines()[-1].split(":")[1] == (
+        whole.stdout.splitlines()[-1].split(":")[1])
+    ET.parse(tmp_path / "merged.xml")
+
+
+def test_merge_counts_an_unreadable_report_as_an_error(cli, files, tmp_path):
+    folder, _ = files
+    cli.run(folder / "good.blend", "--json", tmp_path / "good.json")
+    (tmp_path / "bad.json").write_text("{not json")
+    merged = cli.run("merge", tmp_path / "good.json", tmp_path / "bad.json", tmp_path / "none",
+                     "--json", tmp_path / "m.json")
+    assert merged.returncode == 2
+    assert _report(tmp_path / "m.json")["summary"] == {"files": 3, "passed": 1, "failed": 0,
+                                                        "errors": 2}
+
+
+def test_each_file_over_the_timeout_is_an_error_and_the_run_goes_on(cli, files, tmp_path):
+    folder, _ = files
+    result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "0.001",
+                     "--jobs", "1", "--json", tmp_path / "r.json")
+    assert result.returncode == 2
+    rows = _report(tmp_path / "r.json")["files"]
+    assert all("timed out after 0.001 s" in row["error"] for row in rows), rows
+
+
+def test_sample_scenes_pass():
+    """The README's main job: the checker over sample_scenes/ (written by bpy 4.5)."""
+    cli = _invocation("python")
+    result = cli.run("sample_scenes")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "4 passed" in result.stdout
+
+
+def test_sigterm_keeps_the_finished_rows_and_reports_the_rest_as_not_checked(cli, files,
+                                                                           tmp_path):
+    """A scheduler cancelling the job (SIGTERM) still gets a complete report."""
+    folder, _ = files
+    many = tmp_path / "many"
+    many.mkdir()
+    for i in range(40):
+        shutil.copy(folder / "good.blend", many / f"s{i:02d}.blend")
+    proc = subprocess.Popen([*cli.check, str(many), "--jobs", "1", "--json",
+                             str(tmp_path / "r.json")], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
+    for line in proc.stdout:
+        if line.startswith(str(many)):  # the first finished row
+            proc.send_signal(signal.SIGTERM)
+            break
+    proc.stdout.read()
+    assert proc.wait(timeout=TIMEOUT) == 2
+    rows = _report(tmp_path / "r.json")["files"]
+    assert len(rows) == 40
+    statuses = [row["status"] for row in rows]
+    assert statuses[0] == "pass" and statuses[-1] == "error"
+    assert rows[-1]["error"] == "not checked: the run was interrupted"
+
+
+def test_help_and_usage_errors(cli):
+    shown = cli.run("--help")
+    assert shown.returncode == 0
+    for flag in ("--recursive", "--collection", "--edge-mode", "--empty-mode", "--empty-axis",
+                 "--proxy-sides", "--tolerance-scale", "--write-expectations", "--save-markers",
+                 "--json", "--junit", "--jobs", "--isolate", "--shard", "merge"):
+        assert flag in shown.stdout
+    assert cli.run().returncode == 2
+    assert cli.run("x.blend", "--shard", "3/2").returncode == 2
+
+
+def test_a_crash_on_one_file_costs_only_that_file(tmp_path):
+    """Blender 3.4 segfaults reading a mesh written by Blender 4.x: a real crash to survive."""
+    blender = _invocation("blender")
+    modern = _invocation("python")
+    made = modern.run_script(MAKE_FILES, str(tmp_path / "modern"), str(tmp_path / "c"))
+    assert made.returncode == 0
+    version = subprocess.run([blender.check[0], "--version"], capture_output=True, text=True,
+                             timeout=60).stdout
+    if not version.startswith("Blender 3."):
+        pytest.skip(f"this Blender reads 4.x files ({version.splitlines()[0]})")
+    old = tmp_path / "old"
+    assert blender.run_script(MAKE_FILES, str(old), str(tmp_path / "c")).returncode == 0
+    shutil.copy(tmp_path / "modern" / "good.blend", old / "crash.blend")
+    result = blender.run(old / "crash.blend", old / "good.blend", old / "hostile.blend",
+                         "--jobs", "1", "--json", tmp_path / "r.json")
+    assert result.returncode == 2
+    rows = _rows(_report(tmp_path / "r.json"))
+    assert "SIGSEGV" in rows["crash.blend"]["error"]
+    assert rows["good.blend"]["status"] == rows["hostile.blend"]["status"] == "pass"
