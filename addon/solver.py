@@ -11,10 +11,13 @@ Set-up
 Line X(t) = P + t D, t in [t_min, t_max]. Cone: vertex V, unit axis a pointing into the cone,
 half-angle theta, slope k = tan(theta), heights h(X) = a.(X - V) kept in [h_min, height].
 
-Each line is first re-based on its point closest to V, with D normalised: t = (s0 + tau) / |D|.
-tau is then a length and the closest point is small when the line passes near the cone, so a line
-whose origin is 1e6 away does not turn the quadratic below into a difference of huge numbers.
-In the cone's orthonormal frame (u, v, a), with q = X(tau=0) - V = (x0, y0, z0), d = (dx, dy, dz):
+Each line is re-based on a point of its own, with D normalised: t = (s0 + tau) / |D|, so tau is
+a length. The base is first the point closest to V, then the extremum of F below (the midpoint
+of a chord, the touch point of a tangent), where c1 = 0 and delta = -c0 c2: a line whose origin
+is 1e6 away, or one crossing a needle cone (where delta is ~k^2 of c1^2 at any other base), does
+not turn the quadratic into a difference of huge numbers. Lines nearly parallel to a generator
+keep the first base (their extremum is far away). In the cone's orthonormal frame (u, v, a),
+with q = X(tau=0) - V = (x0, y0, z0), d = (dx, dy, dz):
 
     F(tau) = k^2 h(tau)^2 - rho(tau)^2 = c2 tau^2 + 2 c1 tau + c0      (rho: distance to the axis)
     c2 = k^2 dz^2 - (dx^2 + dy^2),  c1 = k^2 dz z0 - (dx x0 + dy y0),  c0 = k^2 z0^2 - (x0^2 + y0^2)
@@ -50,6 +53,10 @@ the hits, unless J is a single point (TANGENT: a side tangent, the vertex touche
 rim grazed) or lies on the surface (SEGMENT: a generator, or a chord across a cap). The line's own
 range then clips J; an end made by the clipping alone is not a hit. Open cones (capped=False) are
 the lateral surface only: the hits are the roots whose height is in range.
+
+Lines are solved in chunks of rows, in two stages: the coefficients and their error bounds for
+every line, which settle the certain misses (case 1, or outside a finite cone's bounding
+sphere); then the case table and the hits for the remaining lines, compacted.
 """
 
 from __future__ import annotations
@@ -597,27 +604,17 @@ def _finish(cone: Cone, g: _Rows):
             kind[touch_hit] = Kind.TANGENT
             res0[touch_hit] = mid[touch_hit]
 
-            a = np.maximum(j_lo, tau_lo)
-            b = np.minimum(j_hi, tau_hi)
-            seg_hit = on_surface & (b >= a - e_j)
-            seg_point = seg_hit & (b - a <= e_j)
-            kind[seg_hit] = np.where(seg_point[seg_hit], Kind.CROSSING, Kind.SEGMENT)
-            res0[seg_hit] = a[seg_hit]
-            res1[seg_hit & ~seg_point] = b[seg_hit & ~seg_point]
+            _put_segments(kind, res0, res1, on_surface, np.maximum(j_lo, tau_lo),
+                          np.minimum(j_hi, tau_hi), e_j)
     else:
         # Open finite cone: roots on the lateral surface with their height in range.
         kind = np.zeros(n, dtype=np.int8)
         res0 = np.full(n, np.nan)
         res1 = np.full(n, np.nan)
-        a = np.maximum(tau_v + np.where(up, 0.0, -inf), s_lo)  # case 6: generator & slab
-        b = np.minimum(tau_v + np.where(up, inf, 0.0), s_hi)
-        a = np.maximum(a, tau_lo)
-        b = np.minimum(b, tau_hi)
-        seg_hit = generator & (b >= a - e_v)
-        seg_point = seg_hit & (b - a <= e_v)
-        kind[seg_hit] = np.where(seg_point[seg_hit], Kind.CROSSING, Kind.SEGMENT)
-        res0[seg_hit] = a[seg_hit]
-        res1[seg_hit & ~seg_point] = b[seg_hit & ~seg_point]
+        # Case 6: the generator's upper half, within the slab and the line's range.
+        a = np.maximum(np.maximum(tau_v + np.where(up, 0.0, -inf), s_lo), tau_lo)
+        b = np.minimum(np.minimum(tau_v + np.where(up, inf, 0.0), s_hi), tau_hi)
+        _put_segments(kind, res0, res1, generator, a, b, e_v)
 
         lin_hit = linear & height_ok(r_lin, e_lin) & in_range(r_lin, e_lin)
         kind[lin_hit] = Kind.CROSSING
@@ -636,3 +633,13 @@ def _finish(cone: Cone, g: _Rows):
         res1[both] = r2[both]
 
     return kind, res0, res1
+
+
+def _put_segments(kind, res0, res1, on_surface, lo, hi, tol) -> None:
+    """Lines lying on the surface over [lo, hi], already clipped to their own range: a SEGMENT,
+    or one CROSSING where the clipping leaves a single point, or nothing where it leaves none."""
+    hit = on_surface & (hi >= lo - tol)
+    single = hit & (hi - lo <= tol)
+    kind[hit] = np.where(single[hit], Kind.CROSSING, Kind.SEGMENT)
+    res0[hit] = lo[hit]
+    res1[hit & ~single] = hi[hit & ~single]
