@@ -2,7 +2,7 @@
 
 Objects in edit mode give their selected edges (current edit-mode geometry); other meshes all
 their edges (the evaluated mesh by default); empties one line through their origin along a local
-axis. Markers this add-on made (tagged obj["cone_hits"]) are never line sources.
+axis. Markers this add-on made (tagged obj["cone_hits_marker"]) are never line sources.
 """
 
 import math
@@ -15,7 +15,15 @@ EDGE_RANGES = {"SEGMENT": (0.0, 1.0), "RAY": (0.0, math.inf), "LINE": (-math.inf
 EMPTY_RANGES = {"RAY": (0.0, math.inf), "LINE": (-math.inf, math.inf)}
 AXES = {"X": (0, 1.0), "Y": (1, 1.0), "Z": (2, 1.0), "-X": (0, -1.0), "-Y": (1, -1.0),
         "-Z": (2, -1.0)}
-MARKER_TAG = "cone_hits"
+# Not "cone_hits": that is the per-object settings (Object.cone_hits), and before Blender 5.0
+# registered properties and custom properties share one group, so a user's cone with settings
+# would look tagged (and be skipped, and be deleted by Clear Markers).
+MARKER_TAG = "cone_hits_marker"
+
+
+def is_marker(obj) -> bool:
+    """Whether obj is a marker this add-on made (tagged with the integer 1)."""
+    return obj.get(MARKER_TAG) == 1
 
 
 @dataclass
@@ -119,7 +127,7 @@ def read_lines(objects, depsgraph, *, edge_mode="SEGMENT", empty_mode="RAY", emp
     skipped = Counter()
     batches = []
     for obj in objects:
-        if obj.get(MARKER_TAG):
+        if is_marker(obj):
             continue
         if obj.type == "MESH":
             batch = _mesh_batch(obj, depsgraph, edge_mode, evaluated, skipped)

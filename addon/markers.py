@@ -1,14 +1,14 @@
 """Markers at the hit points: one empty per hit, or one mesh of loose vertices for all of them.
 
-Every marker object is tagged obj["cone_hits"] = 1; replacing and clearing remove only tagged
-objects of the markers' collection, never a user's own. Nothing here uses bpy.ops, so markers
-can be made while meshes are in edit mode.
+Every marker object is tagged obj["cone_hits_marker"] = 1 (lines.MARKER_TAG); replacing and
+clearing remove only tagged objects of the markers' collection, never a user's own. Nothing here
+uses bpy.ops, so markers can be made while meshes are in edit mode.
 """
 
 import bpy
 import numpy as np
 
-from .lines import MARKER_TAG
+from .lines import MARKER_TAG, is_marker
 from .solver import Kind
 
 KIND_NAMES = {int(k): k.name for k in Kind}
@@ -35,7 +35,7 @@ def find_collection(name):
 
 def tagged(collection):
     """The add-on's markers in collection."""
-    return [obj for obj in collection.objects if obj.get(MARKER_TAG)]
+    return [obj for obj in collection.objects if is_marker(obj)]
 
 
 def clear(collection, keep=()) -> int:

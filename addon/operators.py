@@ -3,6 +3,10 @@
 Reports: success is INFO "N hits from L lines on C cones", partly bad input a WARNING with the
 counts, no cone or no line an ERROR with {'CANCELLED'} before anything is changed. (From a
 script, bpy.ops raises RuntimeError with the ERROR text; INFO and WARNING are printed.)
+
+Undo in edit mode: the operators stay in edit mode and change objects (markers, the cone
+override) through bpy.data, which Blender's edit-mesh undo step does not hold; see
+_record_global_undo() for how one Ctrl+Z still restores them.
 """
 
 import math
@@ -37,7 +41,7 @@ def split_selection(objects, depsgraph):
     """(cones, unusable cones as 'name: reason', the other objects)."""
     cones, bad, others = [], [], []
     for obj in objects:
-        if obj.get(markers.MARKER_TAG):
+        if markers.is_marker(obj):
             continue
         try:
             cones.append(read_cone(obj, depsgraph))
@@ -56,6 +60,25 @@ def _skipped_text(skipped, bad):
 
 def _plural(n, word):
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def _record_global_undo(context):
+    """In edit mode, make the undo step of the running operator restore objects too.
+
+    With a mesh in edit mode, the undo step Blender pushes after an operator is an edit-mesh
+    step: it holds the meshes in edit mode, not the objects this add-on makes or changes
+    through bpy.data. Blender first writes a global (memfile) step of the whole file,
+    "MemFile Internal (pre)", but only when data-blocks were added to or removed from the file
+    since the last global step (Main.is_memfile_undo_written, which adding or deleting an ID
+    clears; WITH_GLOBAL_UNDO_ENSURE_UPDATED in Blender's undo_system). Refilling the existing
+    markers in place, or changing the cone override, adds and removes none, and a Ctrl+Z then
+    left the markers where that run put them. Adding and deleting one throwaway data-block
+    changes nothing in the file and makes Blender write that global step every time, so one
+    Ctrl+Z restores markers, meshes and mode together. (Leaving edit mode for the change and
+    entering it again does not help: the step's type follows the mode the operator ends in.)
+    """
+    if context.mode == "EDIT_MESH":
+        bpy.data.texts.remove(bpy.data.texts.new(".cone_hits_undo"))
 
 
 class OBJECT_OT_cone_intersect(bpy.types.Operator):
@@ -143,6 +166,7 @@ class OBJECT_OT_cone_intersect(bpy.types.Operator):
         text = (f"{_plural(len(table), 'hit')} from {_plural(table.lines, 'line')} on "
                 f"{_plural(len(cones), 'cone')}{_skipped_text(skipped, bad)}")
         self.report({"WARNING"} if skipped or bad else {"INFO"}, text)
+        _record_global_undo(context)
         return {"FINISHED"}
 
 
@@ -165,11 +189,13 @@ class OBJECT_OT_cone_hits_clear(bpy.types.Operator):
         collection = markers.find_collection(self.collection)
         removed = markers.clear(collection) if collection is not None else 0
         self.report({"INFO"}, f"Removed {_plural(removed, 'marker')}")
+        _record_global_undo(context)
         return {"FINISHED"}
 
 
 class OBJECT_OT_cone_hits_mark(bpy.types.Operator):
-    """Store the cone the add-on sees in this object (an editable override)"""
+    """Fill the active object's cone override from the cone the add-on sees in it now (the fit \
+of a mesh cone, a spot's or a cone empty's cone) and turn the override on, to edit it below"""
 
     bl_idname = "object.cone_hits_mark"
     bl_label = "Mark as Cone"
@@ -198,6 +224,7 @@ class OBJECT_OT_cone_hits_mark(bpy.types.Operator):
         settings.capped = cone.capped
         settings.is_cone = True
         self.report({"INFO"}, f"{obj.name} marked as {found.summary}")
+        _record_global_undo(context)
         return {"FINISHED"}
 
 

@@ -5,6 +5,8 @@ import contextlib
 import bpy
 import numpy as np
 
+from addon.lines import is_marker
+
 
 @contextlib.contextmanager
 def add_on_registered():
@@ -105,4 +107,4 @@ def edit_mode(*objects, select_edges=None):
 
 def markers(collection="Cone Hits"):
     found = bpy.data.collections.get(collection)
-    return [] if found is None else [obj for obj in found.objects if obj.get("cone_hits")]
+    return [] if found is None else [obj for obj in found.objects if is_marker(obj)]

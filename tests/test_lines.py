@@ -8,7 +8,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from addon.lines import read_lines  # noqa: E402
+from addon.lines import MARKER_TAG, read_lines  # noqa: E402
 from tests import scenes  # noqa: E402
 
 
@@ -110,9 +110,18 @@ def test_edit_mode_gives_the_selected_edges_of_every_mesh_in_edit_mode():
 
 def test_markers_and_other_object_types_are_not_line_sources():
     marker = scenes.add_empty("Marker")
-    marker["cone_hits"] = 1
+    marker[MARKER_TAG] = 1
     camera = scenes.link(bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera")))
     assert lines(marker, camera) == ([], {})
+
+
+def test_an_object_with_cone_settings_is_still_a_line_source():
+    # Touching Object.cone_hits creates its group among the custom properties (before 5.0);
+    # that must not make the object look like one of the add-on's markers.
+    obj = scenes.add_edges("Rails", [(0, 0, 0)], [(1, 0, 0)])
+    obj.cone_hits.spot_length = 2.0
+    batches, _ = lines(obj)
+    assert [batch.obj_name for batch in batches] == ["Rails"]
 
 
 def test_unknown_mode_is_a_value_error():

@@ -14,6 +14,7 @@ bpy = pytest.importorskip("bpy")
 
 from addon.cones import read_cone  # noqa: E402
 from addon.lines import read_lines  # noqa: E402
+from addon.markers import tagged  # noqa: E402
 from addon.solver import Kind, intersect  # noqa: E402
 from tests import scenes  # noqa: E402
 
@@ -307,3 +308,45 @@ def test_replacing_with_fewer_or_more_hits_leaves_exactly_the_new_markers(first,
     assert {m.empty_display_type for m in found} == {"SPHERE"}
     assert all(np.allclose(m.matrix_world.to_3x3(), np.eye(3)) for m in found)
     assert len({m.name for m in found}) == len(found)
+
+
+def test_a_cone_with_cone_settings_is_still_a_cone_and_never_taken_for_a_marker():
+    # Before Blender 5.0 Object.cone_hits (the settings) and the marker tag share one custom
+    # property name: once Mark as Cone wrote the settings, the cone read as a marker (skipped:
+    # "No usable cone"), and Clear Markers deleted it from the markers' collection.
+    cone = scenes.add_cone()
+    edges = scenes.add_edges("Edges", [(-3, 0, 0)], [(3, 0, 0)])
+    scenes.select(cone, edges)
+    assert bpy.ops.object.cone_hits_mark() == {"FINISHED"} and cone.cone_hits.is_cone
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    assert sorted(m.location.x for m in scenes.markers()) == pytest.approx([-0.5, 0.5], abs=1e-6)
+    assert {m["cone"] for m in scenes.markers()} == {"Cone"}
+    collection = bpy.data.collections["Cone Hits"]
+    collection.objects.link(cone)
+    bpy.ops.object.cone_intersect()
+    assert sorted(o.name for o in tagged(collection)) == sorted(
+        m.name for m in scenes.markers() if m != cone)
+    assert bpy.ops.object.cone_hits_clear() == {"FINISHED"}
+    # (scenes.markers() takes any truthy tag, so it would list the cone itself here.)
+    assert tagged(collection) == [] and [o.name for o in collection.objects] == ["Cone"]
+
+
+def test_edit_mode_runs_leave_edit_mode_on_and_no_data_behind():
+    # In edit mode the operators add and delete one throwaway data-block so that Blender's
+    # edit-mode undo step also restores the markers (the UI test undoes it for real).
+    cone = scenes.add_cone()
+    rails = scenes.add_edges("Rails", [(-2, 0, 0), (-2, 0, 0.5)], [(2, 0, 0), (2, 0, 0.5)])
+    scenes.edit_mode(cone, rails, select_edges={cone: [], rails: [0]})
+    before = {kind: len(getattr(bpy.data, kind)) for kind in ("texts", "objects", "meshes")}
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    assert bpy.ops.object.cone_intersect(edge_mode="LINE") == {"FINISHED"}  # refilled in place
+    assert bpy.context.mode == "EDIT_MESH"
+    assert sorted(o.name for o in bpy.context.objects_in_mode) == ["Cone", "Rails"]
+    assert len(scenes.markers()) == 2 and len(bpy.data.texts) == before["texts"] == 0
+    assert len(bpy.data.objects) == before["objects"] + 2
+    bpy.context.view_layer.objects.active = cone
+    assert bpy.ops.object.cone_hits_mark() == {"FINISHED"}
+    assert bpy.ops.object.cone_hits_clear() == {"FINISHED"}
+    assert scenes.markers() == [] and len(bpy.data.texts) == 0
+    assert bpy.context.mode == "EDIT_MESH"
+    bpy.ops.object.mode_set(mode="OBJECT")

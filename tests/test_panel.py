@@ -8,7 +8,8 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import addon  # noqa: E402
-from addon.panel import VIEW3D_PT_cone_hits, status_text  # noqa: E402
+from addon.lines import MARKER_TAG  # noqa: E402
+from addon.panel import VIEW3D_PT_cone_hits, status_lines, status_text  # noqa: E402
 from tests import scenes  # noqa: E402
 
 OPERATORS = ("cone_intersect", "cone_hits_clear", "cone_hits_mark", "cone_hits_verify")
@@ -90,3 +91,36 @@ def test_operators_poll_in_object_and_edit_mode_only(scene):
     bpy.ops.object.mode_set(mode="SCULPT")
     assert not bpy.ops.object.cone_intersect.poll()
     bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_status_is_drawn_as_short_labels_one_per_part():
+    assert status_lines("mesh cone: 32 sides, half-angle 26.57°, height 2 m, closed", 22) == [
+        "mesh cone: 32 sides", "half-angle 26.57°", "height 2 m", "closed"]
+    # A part too long for the width loses its "kind:" prefix to a line of its own first.
+    assert status_lines("spot cone: half-angle 22.92°, infinite", 22) == [
+        "spot cone:", "half-angle 22.92°", "infinite"]
+    assert status_lines("spot cone: half-angle 22.92°, infinite", 40) == [
+        "spot cone: half-angle 22.92°", "infinite"]
+    reason = "not a cone (vertices are not on one or two rings around an axis)"
+    lines = status_lines(reason, 22)
+    assert len(lines) > 1 and all(len(line) <= 22 for line in lines)
+    assert " ".join(lines) == reason
+    assert status_lines("no active object", 22) == ["no active object"]
+    assert status_lines("a-very-long-single-word-reason", 12) == ["a-very-long-single-word-reason"]
+
+
+def test_status_of_a_marker_names_its_hit_and_leaves_it_a_marker(scene):
+    # Reading a marker's cone settings would replace its tag before Blender 5.0 (one custom
+    # property name for both): the panel must not, or the marker stops being one.
+    cone = scenes.add_cone()
+    edges = scenes.add_edges("Edges", [(-3, 0, 0)], [(3, 0, 0)])
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect()
+    marker = min(scenes.markers(), key=lambda m: m.location.x)
+    text = status_text(marker, bpy.context.evaluated_depsgraph_get())
+    assert text == "Cone Hits marker: cone Cone, source Edges, index 0, t 0.416667"
+    assert marker in scenes.markers() and marker[MARKER_TAG] == 1
+    bpy.ops.object.cone_intersect(marker_type="VERTICES")
+    (points,) = scenes.markers()
+    assert status_text(points) == "Cone Hits markers: 2 hits as vertices"
+    assert bpy.ops.object.cone_hits_clear() == {"FINISHED"} and scenes.markers() == []

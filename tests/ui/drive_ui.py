@@ -33,6 +33,8 @@ from mathutils import Euler
 MODULE = "cone_hits"  # the legacy add-on's folder name, so its package name
 CATEGORY = "Cone Hits"
 EXPECTED_STATUS = "mesh cone: 32 sides, half-angle 26.57°, height 2 m, closed"  # issue 3's text
+# ... drawn as one label per part, each short enough for the sidebar's default width.
+EXPECTED_LINES = ["mesh cone: 32 sides", "half-angle 26.57°", "height 2 m", "closed"]
 SPOT_SIZE = 0.8  # full angle (rad): half-angle 22.92°
 SPOT_AT = (4.0, 0.0, 3.0)
 # The scene, with the hits counted by hand (cone: apex (0,0,1), radius (1 - z)/2 down to z = -1;
@@ -54,6 +56,16 @@ RANGES = {"SEGMENT": (0.0, 1.0), "RAY": (0.0, math.inf), "LINE": (-math.inf, mat
 LINES = 4  # 2 edges + 2 empties
 CONES = ("Cone", "Spot")
 SELECTED = ("Cone", "Spot", "Edges", *POINTERS)
+# Edit mode (step 5): the mesh cone and "Rails" in multi-object edit mode, rails 0 and 1
+# selected (the cone's own edges deselected): rail 0 crosses the cone (radius 0.5 at z = 0),
+# 2 hits; rail 1 stops short of it as a segment, its line crosses it (radius 0.75 at z = -0.5),
+# 2 more for LINE; rail 2 would cross it but is not selected. Lifting the selected rails by
+# RAIL_LIFT keeps the counts and moves every hit.
+RAILS = (((-2.0, 0.0, 0.0), (2.0, 0.0, 0.0)), ((-2.0, 0.0, -0.5), (-1.0, 0.0, -0.5)),
+         ((-2.0, 0.1, 0.5), (2.0, 0.1, 0.5)))
+RAILS_SELECTED = (0, 1)
+EDIT_HITS = {"SEGMENT": {"Rails": 2}, "LINE": {"Rails": 4}}
+RAIL_LIFT = 0.1
 TOLERANCE = 1e-6  # markers against the hand-made geometry above, in metres
 REDRAW = 0.3  # seconds between steps: enough for the window to redraw in between
 PANEL_TIMEOUT = 10.0
@@ -187,7 +199,7 @@ def markers():
     collection = bpy.data.collections.get("Cone Hits")
     if collection is None:
         return []
-    return [obj for obj in collection.objects if obj.get("cone_hits")]
+    return [obj for obj in collection.objects if obj.get("cone_hits_marker") == 1]
 
 
 def cone_distance(point, name):
@@ -205,15 +217,17 @@ def cone_distance(point, name):
     return min(side, base)
 
 
-def source_line(obj_name, index):
-    """(start, direction) of a source line in world space."""
-    if obj_name == "Edges":
-        start, end = (np.array(p) for p in EDGES[index])
+def source_line(obj_name, index, lift=0.0):
+    """(start, direction) of a source line in world space (lift: of the selected rails)."""
+    if obj_name in ("Edges", "Rails"):
+        start, end = (np.array(p) for p in (EDGES if obj_name == "Edges" else RAILS)[index])
+        start[2] += lift
+        end[2] += lift
         return start, end - start
     return np.array(POINTERS[obj_name]), np.array([1.0, 0.0, 0.0])
 
 
-def check_markers(run, edge_mode, label):
+def check_markers(run, edge_mode, label, expected=None, lift=0.0):
     found = markers()
     per_source = {}
     worst_cone = worst_line = 0.0
@@ -222,13 +236,13 @@ def check_markers(run, edge_mode, label):
         point = np.array(obj.matrix_world.translation)
         per_source[obj["source"]] = per_source.get(obj["source"], 0) + 1
         worst_cone = max(worst_cone, cone_distance(point, obj["cone"]))
-        start, direction = source_line(obj["source"], obj["index"])
+        start, direction = source_line(obj["source"], obj["index"], lift)
         along = (point - start) @ direction / (direction @ direction)
         worst_line = max(worst_line, float(np.linalg.norm(start + along * direction - point)))
-        low, high = RANGES[edge_mode] if obj["source"] == "Edges" else RANGES["RAY"]
+        low, high = RANGES["RAY"] if obj["source"] in POINTERS else RANGES[edge_mode]
         if not low - TOLERANCE <= along <= high + TOLERANCE:
             outside.append(obj.name)
-    expected = HITS_PER_SOURCE[edge_mode]
+    expected = expected or HITS_PER_SOURCE[edge_mode]
     run.check(f"{label}: markers per source", per_source == expected,
               f"{per_source} (expected {expected})")
     run.check(f"{label}: every marker on its cone", worst_cone < TOLERANCE,
@@ -239,6 +253,177 @@ def check_markers(run, edge_mode, label):
               all(all(k in obj for k in ("cone", "source", "index", "t", "kind")) for obj in found))
 
 
+def build_rails():
+    """The edit-mode scene: "Rails" beside the mesh cone, both selected (Rails active), the
+    rails RAILS_SELECTED and none of the cone's elements selected for edit mode."""
+    mesh = bpy.data.meshes.new("Rails")
+    mesh.from_pydata([p for rail in RAILS for p in rail], [(0, 1), (2, 3), (4, 5)], [])
+    chosen = set(RAILS_SELECTED)
+    for edge in mesh.edges:
+        edge.select = edge.index in chosen
+    for vertex in mesh.vertices:
+        vertex.select = vertex.index // 2 in chosen
+    rails = bpy.data.objects.new("Rails", mesh)
+    bpy.context.scene.collection.children[0].objects.link(rails)
+    cone = bpy.data.objects["Cone"].data
+    for domain in (cone.vertices, cone.edges, cone.polygons):
+        domain.foreach_set("select", np.zeros(len(domain), dtype=bool))
+    bpy.context.view_layer.update()
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(obj.name in ("Cone", "Rails"))
+    bpy.context.view_layer.objects.active = rails
+
+
+def edit_snapshot():
+    """snapshot() plus the mode and, per object in edit mode, its edit-mode vertices and its
+    selected vertices and edges (read through bmesh: obj.data lags behind in edit mode)."""
+    import bmesh
+
+    state = snapshot()
+    state["mode"] = bpy.context.mode
+    with in_view3d():
+        in_mode = list(bpy.context.objects_in_mode)
+    state["edit meshes"] = {}
+    for obj in in_mode:
+        bm = bmesh.from_edit_mesh(obj.data)
+        state["edit meshes"][obj.name] = {
+            "co": np.round([v.co[:] for v in bm.verts], 6).tolist(),
+            "selected vertices": [v.index for v in bm.verts if v.select],
+            "selected edges": [e.index for e in bm.edges if e.select],
+        }
+    return state
+
+
+def differences(before, after):
+    """What differs between two edit_snapshot()s, for the check's detail."""
+    names = set(before["objects"]) | set(after["objects"])
+    changed = sorted(n for n in names if before["objects"].get(n) != after["objects"].get(n))
+    meshes = sorted(n for n in set(before["edit meshes"]) | set(after["edit meshes"])
+                    if before["edit meshes"].get(n) != after["edit meshes"].get(n))
+    return (f"objects differing: {changed}; edit meshes differing: {meshes}; mode "
+            f"{before['mode']} -> {after['mode']}; collections {after['collections']}")
+
+
+def marker_places():
+    return {m.name: np.round(np.array(m.matrix_world.translation), 6).tolist() for m in markers()}
+
+
+def edit_mode_steps(run):
+    """5. Edit mode: the operator on selected edges, its redo panel, and single-step undo."""
+    build_rails()
+    call(bpy.ops.ed.undo_push, message="Cone Hits UI test rails")
+    yield REDRAW
+    result, _ = call(bpy.ops.object.editmode_toggle, "INVOKE_DEFAULT")  # Tab
+    with in_view3d():
+        in_mode = sorted(o.name for o in bpy.context.objects_in_mode)
+    run.require("Tab put the cone and the rails into multi-object edit mode",
+                bpy.context.mode == "EDIT_MESH" and in_mode == ["Cone", "Rails"],
+                f"{bpy.context.mode}, {in_mode}")
+    yield REDRAW
+    before = edit_snapshot()
+
+    # From a menu the operator starts with the options it last ran with (LINE, spheres, from
+    # the redo above): set edge_mode back, as a user would in the redo panel.
+    result, reports = call(bpy.ops.object.cone_intersect, "INVOKE_DEFAULT", edge_mode="SEGMENT")
+    hits = EDIT_HITS["SEGMENT"]["Rails"]
+    run.check("edit mode: Cone Intersect finished", result == {"FINISHED"}, result)
+    run.check("edit mode: Cone Intersect reports its counts",
+              reports == [f"Info: {hits} hits from {len(RAILS_SELECTED)} lines on 1 cone"],
+              reports)
+    check_markers(run, "SEGMENT", "edit mode", EDIT_HITS["SEGMENT"])
+    run.check("edit mode: only the selected edges are lines",
+              {m["index"] for m in markers()} <= set(RAILS_SELECTED),
+              sorted({m["index"] for m in markers()}))
+    after_run = edit_snapshot()
+    run.check("edit mode: still in edit mode with the same objects and selection",
+              after_run["mode"] == "EDIT_MESH"
+              and after_run["edit meshes"] == before["edit meshes"]
+              and after_run["active"] == before["active"]
+              and all(after_run["objects"][n]["selected"] == o["selected"]
+                      for n, o in before["objects"].items()),
+              differences(before, after_run))
+    yield REDRAW
+
+    run.check("edit mode: redo panel shown", window_parts()[2]["HUD"].width > 1,
+              f"HUD region {window_parts()[2]['HUD'].width} px wide")
+    last = bpy.context.window_manager.operators[-1]
+    run.require("edit mode: Cone Intersect is the operator the redo panel shows",
+                last.bl_idname == "OBJECT_OT_cone_intersect", last.bl_idname)
+    last.properties.edge_mode = "LINE"
+    result, _ = call(bpy.ops.ed.undo_redo)
+    run.check("edit mode: redo with edge_mode LINE finished", result == {"FINISHED"}, result)
+    check_markers(run, "LINE", "edit mode, after redo with edge_mode LINE", EDIT_HITS["LINE"])
+    redone = edit_snapshot()
+    run.check("edit mode: redo kept edit mode, its objects and selection",
+              redone["mode"] == "EDIT_MESH" and redone["edit meshes"] == before["edit meshes"],
+              differences(before, redone))
+    yield REDRAW
+
+    result, _ = call(bpy.ops.ed.undo)
+    run.check("edit mode: undo finished", result == {"FINISHED"}, result)
+    yield REDRAW
+    run.check("edit mode: one undo removed every marker", not markers(),
+              [m.name for m in markers()])
+    after = edit_snapshot()
+    run.check("edit mode: undo restored the scene, mode and selection as they were",
+              before == after, differences(before, after))
+
+    # Undo must also restore markers that a second run only moved: run, lift the selected
+    # rails (G Z 0.1), run again (the same markers refilled in place), then undo step by step.
+    call(bpy.ops.object.cone_intersect, "INVOKE_DEFAULT", edge_mode="SEGMENT")
+    first = marker_places()
+    first_state = edit_snapshot()
+    yield REDRAW
+    call(bpy.ops.transform.translate, value=(0.0, 0.0, RAIL_LIFT), orient_type="GLOBAL")
+    lifted = edit_snapshot()
+    yield REDRAW
+    call(bpy.ops.object.cone_intersect, "INVOKE_DEFAULT", edge_mode="SEGMENT")
+    check_markers(run, "SEGMENT", "edit mode, run on the lifted rails", EDIT_HITS["SEGMENT"],
+                  lift=RAIL_LIFT)
+    second = marker_places()
+    run.check("edit mode: the second run moved the markers", first.keys() == second.keys()
+              and first != second, f"{first} -> {second}")
+    yield REDRAW
+    call(bpy.ops.ed.undo)
+    yield REDRAW
+    undone = edit_snapshot()
+    run.check("edit mode: undo of the second run put the markers back where the first left them",
+              marker_places() == first, f"{marker_places()} (expected {first})")
+    run.check("edit mode: undo of the second run kept the lifted rails",
+              undone == lifted, differences(lifted, undone))
+    call(bpy.ops.ed.undo)
+    yield REDRAW
+    undone = edit_snapshot()
+    run.check("edit mode: undo of the lift kept the first run's markers",
+              undone == first_state and marker_places() == first, differences(first_state, undone))
+    call(bpy.ops.ed.undo)
+    yield REDRAW
+    after = edit_snapshot()
+    run.check("edit mode: undo of the first run removed every marker and restored the scene",
+              not markers() and before == after, differences(before, after))
+
+    # Mark as Cone, as the panel's button runs it, on the cone in edit mode: it changes only the
+    # object's settings, which an edit-mesh undo step does not hold; one undo must take it back.
+    bpy.context.view_layer.objects.active = bpy.data.objects["Cone"]
+    call(bpy.ops.ed.undo_push, message="Cone Hits UI test: cone active")
+    yield REDRAW
+    marking = edit_snapshot()
+    result, _ = call(bpy.ops.object.cone_hits_mark, "INVOKE_DEFAULT", "UI")
+    run.check("edit mode: Mark as Cone turned the override on",
+              result == {"FINISHED"} and bpy.data.objects["Cone"].cone_hits.is_cone, result)
+    yield REDRAW
+    call(bpy.ops.ed.undo)
+    yield REDRAW
+    after = edit_snapshot()
+    run.check("edit mode: one undo took Mark as Cone back",
+              not bpy.data.objects["Cone"].cone_hits.is_cone
+              and after["mode"] == "EDIT_MESH" and after["edit meshes"] == marking["edit meshes"],
+              f"is_cone {bpy.data.objects['Cone'].cone_hits.is_cone}; "
+              f"{differences(marking, after)}")
+    call(bpy.ops.object.editmode_toggle, "INVOKE_DEFAULT")
+    run.check("Tab back to object mode", bpy.context.mode == "OBJECT", bpy.context.mode)
+
+
 def panel_hook(run):
     panel = importlib.import_module(f"{MODULE}.addon.panel")
 
@@ -246,7 +431,7 @@ def panel_hook(run):
         # Runs right after the add-on's own draw(), in the same draw of the sidebar.
         obj = context.active_object
         run.drawn.append((obj.name if obj else None,
-                          panel.status_text(obj, context.evaluated_depsgraph_get())))
+                          (panel.drawn_status(context, obj), panel.status_chars(context))))
 
     return hook
 
@@ -261,7 +446,17 @@ def wait_for_panel(run, active_name):
         if time.monotonic() > deadline:
             return None
         yield REDRAW
-    return next(text for name, text in reversed(run.drawn) if name == active_name)
+    return next(drawn for name, drawn in reversed(run.drawn) if name == active_name)
+
+
+def says(lines, summary, chars):
+    """Whether the status labels say summary: its ", "-separated parts in order, each on
+    labels of its own, wrapped at spaces only, no label longer than chars (but a single
+    word)."""
+    words = [word for part in summary.split(", ") for word in part.split(" ")]
+    return ([word for line in lines for word in line.split(" ")] == words
+            and len(lines) >= summary.count(", ") + 1
+            and all(len(line) <= chars or " " not in line for line in lines))
 
 
 def steps(run):
@@ -299,18 +494,19 @@ def steps(run):
         yield REDRAW
     run.require("sidebar switched to the Cone Hits tab and the panel drew", run.drawn)
 
-    status = yield from wait_for_panel(run, "Cone")
-    run.check("status line of the mesh cone", status == EXPECTED_STATUS, status)
+    lines, chars = yield from wait_for_panel(run, "Cone")
+    run.check("status of the mesh cone, one short label per part", lines == EXPECTED_LINES
+              and says(lines, EXPECTED_STATUS, chars), f"{lines} ({chars} characters a line)")
     cones = importlib.import_module(f"{MODULE}.addon.cones")
     for name in ("Spot", "Edges", "Cone"):
         bpy.context.view_layer.objects.active = bpy.data.objects[name]
-        status = yield from wait_for_panel(run, name)
+        lines, chars = yield from wait_for_panel(run, name)
         try:
             sees = cones.read_cone(bpy.data.objects[name]).summary
         except cones.NotACone as exc:
             sees = f"not a cone ({exc})"
-        run.check(f"status line of {name} reads what the add-on sees", status == sees,
-                  f"{status!r} (add-on: {sees!r})")
+        run.check(f"status of {name} reads what the add-on sees, in short labels",
+                  says(lines, sees, chars), f"{lines} (add-on: {sees!r}, {chars} a line)")
     yield REDRAW
     screenshot(run, "sidebar_panel")
 
@@ -365,6 +561,8 @@ def steps(run):
              if line.startswith(f"Info: Raycast agrees: {hits} hits match the raycast on ")]
     run.check("Verify reports agreement on every hit", agree, reports)
     yield REDRAW
+
+    yield from edit_mode_steps(run)
     run.result["completed"] = True
 
 
