@@ -102,7 +102,7 @@ class VIEW3D_PT_cone_hits(bpy.types.Panel):
             # Full-width rows inside the box: the split's label column is too narrow there.
             override = box.column()
             override.use_property_split = False
-            override.prop(obj.cone_hits, "is_cone", text="Use Marked Cone")
+            override.prop(obj.cone_hits, "is_cone")
             override.operator("object.cone_hits_mark", text="Mark as Cone from Fit",
                               icon="MESH_CONE")
             if obj.cone_hits.is_cone:

@@ -46,7 +46,7 @@ class ConeHitsObjectSettings(bpy.types.PropertyGroup):
     """An explicit cone for objects the fit cannot see (imported or hand-made cones)."""
 
     is_cone: BoolProperty(
-        name="Mark as Cone",
+        name="Use Marked Cone",
         description="Treat this object as the cone given below, whatever its geometry",
         default=False,
     )
