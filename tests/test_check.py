@@ -352,7 +352,7 @@ def test_save_markers_writes_a_copy_with_one_marker_per_hit(cli, files, tmp_path
         "import os, sys, bpy\n"
         f"bpy.ops.wm.open_mainfile(filepath={str(copy)!r}, load_ui=False, use_scripts=False)\n"
         "c = bpy.data.collections['Cone Hits']\n"
-        "print('MARKERS', sorted(o['cone'] for o in c.objects if o.get('cone_hits')))\n"
+        "print('MARKERS', sorted(o['cone'] for o in c.objects if o.get('cone_hits_marker') == 1))\n"
         "sys.stdout.flush()\n"
         "os._exit(0)\n")
     counted = cli.run_script(str(counter))
