@@ -217,7 +217,8 @@ class Hits:
 
     t (N, 2): parameters on each line, ascending, NaN where absent; count (N,): how many entries
     of t are valid (a SEGMENT has 2: its ends, possibly +-inf); kind (N,): Kind values;
-    points (N, 2, 3): origins + t * directions, NaN where absent (computed on first use).
+    points (N, 2, 3): origins + t * directions, NaN where absent (computed on first use, from
+    the arrays given to intersect(), which are kept rather than copied).
     """
 
     __slots__ = ("_directions", "_origins", "_points", "count", "kind", "t")

@@ -449,3 +449,13 @@ def test_frustum_from_its_rings():
 def test_bad_rings_raise(args, match):
     with pytest.raises(ValueError, match=match):
         Cone.from_rings(*args)
+
+
+def test_inputs_are_not_modified():
+    rng = np.random.default_rng(5)
+    origins, directions = rng.normal(size=(100, 3)), rng.normal(size=(100, 3)) * 1e-250
+    t_min = np.zeros(100)
+    before = origins.copy(), directions.copy(), t_min.copy()
+    intersect(Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0), origins, directions, t_min)
+    for arr, copy in zip((origins, directions, t_min), before, strict=True):
+        np.testing.assert_array_equal(arr, copy)
