@@ -33,8 +33,8 @@ files in turn; --isolate: a fresh process per file) with
 open_mainfile(load_ui=False, use_scripts=False), after switching the auto-run preference off,
 and Blender workers start with --factory-startup --disable-autoexec: no text block, driver or
 other Python stored in a file runs, whatever the user's preferences say. If a process crashes
-or exceeds --timeout, only the file it was on becomes an error row; the others go on. Missing,
-unreadable, truncated and non-.blend files are error rows with the reason.
+or exceeds --timeout (default 600 s), only the file it was on becomes an error row; the others
+go on. Missing, unreadable, truncated and non-.blend files are error rows with the reason.
 
 Scale. --shard K/N checks every N-th file of the sorted list starting at the K-th (1 <= K <= N),
 so N independent jobs (a Slurm array, Flamenco, Deadline) split any file list the same way;
@@ -44,15 +44,21 @@ so N independent jobs (a Slurm array, Flamenco, Deadline) split any file list th
 import os
 import sys
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+THIS_FILE = os.path.join(HERE, "check.py")
 
 if __name__ == "__main__" and not __package__:
-    # Run as a file (blender --python addon/check.py): import this module again as part of the
-    # addon package, so that its relative imports work, and run it from there.
+    # Run as a file (blender --python addon/check.py, or a checker process): import this module
+    # again as part of its package, whatever that package is called, so that its relative
+    # imports work, and run it from there. A plain Python put this file's folder first on
+    # sys.path: its modules are the package's, not top-level ones.
+    if sys.path and os.path.abspath(sys.path[0] or os.curdir) == HERE:
+        del sys.path[0]
     sys.path.insert(0, ROOT)
-    from addon.check import main
+    import importlib
 
-    sys.exit(main())
+    sys.exit(importlib.import_module(os.path.basename(HERE) + ".check").main())
 
 import argparse  # noqa: E402 - after the bootstrap above
 import collections  # noqa: E402
@@ -75,6 +81,8 @@ PROGRESS_FROM = 5
 MAX_LINES_LISTED = 10
 # How much of a dead checker process's output goes into its file's error reason.
 LOG_LINES, LOG_CHARS = 3, 400
+# Seconds a file may take (--timeout): a file that hangs Blender must not stall a run forever.
+DEFAULT_TIMEOUT = 600.0
 
 
 HELP_DESCRIPTION = """\
@@ -194,8 +202,11 @@ def build_parser() -> argparse.ArgumentParser:
                         f"may use, here {_cores()})")
     parser.add_argument("--isolate", action="store_true",
                         help="a fresh checker process for each file")
-    parser.add_argument("--timeout", type=_positive(float), metavar="SECONDS",
-                        help="a file taking longer is an error (its process is killed)")
+    parser.add_argument("--timeout", type=_positive(float), default=DEFAULT_TIMEOUT,
+                        metavar="SECONDS",
+                        help="a file taking longer is an error (its process is killed), so "
+                        "that one hanging file cannot stall the run (default "
+                        f"{DEFAULT_TIMEOUT:g})")
     parser.add_argument("--shard", type=_shard, metavar="K/N",
                         help="check only the K-th of N interleaved slices of the sorted files")
     # The checker processes this one starts (see _Worker); not for users.
@@ -329,23 +340,27 @@ def _check(args) -> int:
             table.row(rows[printed])
             printed += 1
 
-    for index, row in enumerate(list(rows)):
-        if row is not None:
-            done(index, row)
     options = {key: getattr(args, key) for key in (
         "collection", "edge_mode", "empty_mode", "empty_axis", "proxy_sides", "tolerance_scale",
         "marker_type")}
     previous = signal.signal(signal.SIGTERM, _raise_interrupted)
     try:
-        _Pool(options, args.jobs, args.isolate, args.timeout).run(tasks, done)
-    except (Interrupted, KeyboardInterrupt):
-        for i, row in enumerate(rows):
-            if row is None:
-                done(i, report.error_row(items[i][1], "not checked: the run was interrupted"))
+        for index, row in enumerate(list(rows)):
+            if row is not None:
+                done(index, row)
+        try:
+            _Pool(options, args.jobs, args.isolate, args.timeout).run(tasks, done)
+        except (Interrupted, KeyboardInterrupt):
+            for i, row in enumerate(rows):
+                if row is None:
+                    done(i, report.error_row(items[i][1], "not checked: the run was interrupted"))
+        table.summary(rows, time.monotonic() - started)
     finally:
         signal.signal(signal.SIGTERM, previous)
-    table.summary(rows, time.monotonic() - started)
-    _write_reports(args, rows)
+        # Whatever went wrong above (even printing a row), the finished rows are reported.
+        rows = [row if row is not None else report.error_row(
+            items[i][1], "not checked: the checker failed") for i, row in enumerate(rows)]
+        _write_reports(args, rows)
     return report.exit_code(rows)
 
 
@@ -383,10 +398,11 @@ def _worker_command(options: dict) -> tuple[list[str], dict]:
 
         command = [bpy.app.binary_path, "--background", "--factory-startup",
                    "--disable-autoexec", "-noaudio", "--python-exit-code", "2",
-                   "--python", os.path.join(ROOT, "addon", "check.py"), "--"]
+                   "--python", THIS_FILE, "--"]
     else:
-        command = [sys.executable, "-m", f"{__package__}.check"]
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [ROOT, env.get("PYTHONPATH")]))
+        # This file, not `-m <package>.check`: its bootstrap finds the package wherever it
+        # lies and whatever it is called (an import path set up at run time is not inherited).
+        command = [sys.executable, THIS_FILE]
     return [*command, "--worker", json.dumps(options)], env
 
 
@@ -581,6 +597,7 @@ def check_file(path: str, options: dict, *, display: str | None = None,
             bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
         except RuntimeError as exc:
             raise CheckError(_blender_message(exc)) from None
+        _leave_edit_mode(bpy)
         _check_scene(bpy, row, options, markers, expectations, path)
     except CheckError as exc:
         row.update(status="error", error=str(exc))
@@ -589,6 +606,28 @@ def check_file(path: str, options: dict, *, display: str | None = None,
         row.update(status="error", error=f"checker failed: {type(exc).__name__}: {exc}")
     row["_seconds"] = time.perf_counter() - started
     return report.clean(row)
+
+
+def _leave_edit_mode(bpy):
+    """A file saved in edit mode opens in it, even with load_ui=False, and the line reader then
+    takes only the selected edges of the mesh being edited: check every edge, in object mode."""
+    if bpy.context.mode == "OBJECT":
+        return
+    view_layer = bpy.context.view_layer
+    active = view_layer.objects.active
+    try:
+        if bpy.ops.object.mode_set.poll():
+            bpy.ops.object.mode_set(mode="OBJECT")
+        elif active is not None and hasattr(bpy.context, "temp_override"):
+            with bpy.context.temp_override(active_object=active, object=active):
+                bpy.ops.object.mode_set(mode="OBJECT")
+        elif active is not None:
+            bpy.ops.object.mode_set({"active_object": active, "object": active}, mode="OBJECT")
+    except RuntimeError as exc:
+        raise CheckError(f"saved in {bpy.context.mode} mode, which could not be left: "
+                         f"{_blender_message(exc)}") from None
+    if bpy.context.mode != "OBJECT":
+        raise CheckError(f"saved in {bpy.context.mode} mode, which could not be left")
 
 
 def _blender_message(exc: RuntimeError) -> str:
@@ -600,8 +639,8 @@ def _blender_message(exc: RuntimeError) -> str:
 def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     import numpy as np
 
+    from .cones import split_selection
     from .lines import read_lines
-    from .operators import split_selection
     from .raycast import verify_pairs
     from .solve import solve
 
@@ -707,8 +746,11 @@ def _raycast_summary(row, results):
 
 
 def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_type="EMPTY"):
-    """Write a copy of the open file at target with the expectations or the markers added, and
-    put the open file back as it was (the next copy starts from the original scene)."""
+    """Write a copy of the open file at target with the expectations or the markers added.
+
+    The expectations are put back as they were afterwards, so that the markers copy written
+    next has the scene's own; the markers stay in the open file (written last, and the next
+    file checked replaces the open one)."""
     if os.path.exists(target) and os.path.samefile(target, original):
         raise CheckError(f"refusing to overwrite the original with a copy: {target}")
     os.makedirs(os.path.dirname(target), exist_ok=True)

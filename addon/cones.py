@@ -16,9 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .conefit import MAX_VERTICES, BadCone, NotACone, fit_cone
+from .lines import is_marker
 from .solver import Cone
 
-__all__ = ("BadCone", "NotACone", "SceneCone", "mesh_arrays", "read_cone")
+__all__ = ("BadCone", "NotACone", "SceneCone", "mesh_arrays", "read_cone", "selection_sources",
+           "split_selection")
 
 # A spot this close to a half-space (spot_size 180°) has no acute cone.
 FLAT_SPOT = 1e-6
@@ -88,10 +90,19 @@ def mesh_arrays(obj, depsgraph=None):
         edges = np.array([[e.verts[0].index, e.verts[1].index] for e in bm.edges], dtype=np.int64)
         edge_faces = np.array([len(e.link_faces) for e in bm.edges], dtype=np.int64)
         return verts, edges.reshape(-1, 2), edge_faces
-    if depsgraph is None or (obj.mode != "EDIT" and not obj.modifiers
-                             and len(obj.data.vertices) > MAX_VERTICES):
+    if depsgraph is None:
         return _arrays(obj.data)
     evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.data
+    if len(mesh.vertices) or obj.mode != "EDIT":
+        # The evaluated mesh itself (modifiers applied): counted and read without a copy.
+        return _arrays(mesh)
+    # In edit mode the evaluated mesh may wrap the edit BMesh and show no vertices through
+    # RNA: count them there before to_mesh() copies them.
+    import bmesh
+
+    if len(bmesh.from_edit_mesh(obj.data).verts) > MAX_VERTICES:
+        raise NotACone("too many vertices for a cone")
     try:
         return _arrays(evaluated.to_mesh())
     finally:
@@ -163,3 +174,29 @@ def read_cone(obj, depsgraph=None) -> SceneCone:
         kind = f"{obj.data.type.lower()} light" if obj.type == "LIGHT" else obj.type.lower()
         raise NotACone(f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}")
     return SceneCone(obj.name, source, cone, _matrix(obj), sides, radius, summary)
+
+
+def selection_sources(context):
+    """The selected objects plus those in edit mode (the active one may be unselected)."""
+    objects = list(context.selected_objects)
+    objects += [obj for obj in getattr(context, "objects_in_mode", []) if obj not in objects]
+    return objects
+
+
+def split_selection(objects, depsgraph):
+    """(cones, unusable cones as 'name: reason', the other objects), markers left out.
+
+    An unusable cone (BadCone: a flat spot, a zero-size cone empty, a singular transform) is
+    neither a cone nor a line source.
+    """
+    cones, bad, others = [], [], []
+    for obj in objects:
+        if is_marker(obj):
+            continue
+        try:
+            cones.append(read_cone(obj, depsgraph))
+        except BadCone as exc:
+            bad.append(f"{obj.name}: {exc}")
+        except NotACone:
+            others.append(obj)
+    return cones, bad, others

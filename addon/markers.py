@@ -9,6 +9,7 @@ import bpy
 import numpy as np
 
 from .lines import MARKER_TAG, is_marker
+from .properties import DEFAULT_COLLECTION
 from .solver import Kind
 
 KIND_NAMES = {int(k): k.name for k in Kind}
@@ -16,6 +17,12 @@ KIND_NAMES = {int(k): k.name for k in Kind}
 
 def _in_scene(collection, parent):
     return any(child == collection or _in_scene(collection, child) for child in parent.children)
+
+
+def collection_name(name):
+    """The markers' collection name: DEFAULT_COLLECTION when name is empty or blank (Blender
+    would name a new collection "Collection", "Collection.001", ... and never find it again)."""
+    return name if name and name.strip() else DEFAULT_COLLECTION
 
 
 def ensure_collection(scene, name):

@@ -15,41 +15,12 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from . import markers
-from .cones import BadCone, NotACone, read_cone
+from .cones import NotACone, read_cone, selection_sources, split_selection
 from .lines import read_lines
-from .properties import (
-    DEFAULT_COLLECTION,
-    EDGE_MODES,
-    EMPTY_AXES,
-    EMPTY_DISPLAY_TYPES,
-    EMPTY_MODES,
-    MARKER_TYPES,
-)
+from .properties import DEFAULT_COLLECTION, EMPTY_DISPLAY_TYPES, option
 from .solve import merge, solve
 
 _POLL_MODES = {"OBJECT", "EDIT_MESH"}
-
-
-def _sources(context):
-    """The selected objects plus those in edit mode (the active one may be unselected)."""
-    objects = list(context.selected_objects)
-    objects += [obj for obj in getattr(context, "objects_in_mode", []) if obj not in objects]
-    return objects
-
-
-def split_selection(objects, depsgraph):
-    """(cones, unusable cones as 'name: reason', the other objects)."""
-    cones, bad, others = [], [], []
-    for obj in objects:
-        if markers.is_marker(obj):
-            continue
-        try:
-            cones.append(read_cone(obj, depsgraph))
-        except BadCone as exc:
-            bad.append(f"{obj.name}: {exc}")
-        except NotACone:
-            others.append(obj)
-    return cones, bad, others
 
 
 def _skipped_text(skipped, bad):
@@ -88,35 +59,13 @@ class OBJECT_OT_cone_intersect(bpy.types.Operator):
     bl_label = "Cone Intersect"
     bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 - read by Blender, never mutated
 
-    edge_mode: EnumProperty(
-        name="Edges", description="How a mesh edge extends", items=EDGE_MODES, default="SEGMENT"
-    )
-    empty_mode: EnumProperty(
-        name="Empties", description="How an empty's line extends", items=EMPTY_MODES,
-        default="RAY",
-    )
-    empty_axis: EnumProperty(
-        name="Empty Axis", description="The empty's local axis its line follows",
-        items=EMPTY_AXES, default="Z",
-    )
-    marker_type: EnumProperty(
-        name="Markers", description="What to create at the hits", items=MARKER_TYPES,
-        default="EMPTY",
-    )
-    collection: StringProperty(
-        name="Collection", description="Collection of the markers (created if missing)",
-        default=DEFAULT_COLLECTION,
-    )
-    replace: BoolProperty(
-        name="Replace",
-        description="First remove the markers this add-on made earlier in that collection",
-        default=True,
-    )
-    merge_distance: FloatProperty(
-        name="Merge Distance",
-        description="Hits of the same cone closer than this become one marker (0: off)",
-        default=0.0, min=0.0, soft_max=1.0, subtype="DISTANCE", unit="LENGTH",
-    )
+    edge_mode: option("edge_mode")
+    empty_mode: option("empty_mode")
+    empty_axis: option("empty_axis")
+    marker_type: option("marker_type")
+    collection: option("collection")
+    replace: option("replace")
+    merge_distance: option("merge_distance")
     display_type: EnumProperty(
         name="Empty Display", description="How empty markers are drawn",
         items=EMPTY_DISPLAY_TYPES, default="PLAIN_AXES",
@@ -137,21 +86,23 @@ class OBJECT_OT_cone_intersect(bpy.types.Operator):
 
     def execute(self, context):
         depsgraph = context.evaluated_depsgraph_get()
-        cones, bad, others = split_selection(_sources(context), depsgraph)
+        cones, bad, others = split_selection(selection_sources(context), depsgraph)
+        if not cones:
+            # Before read_lines(): in edit mode it writes the edit meshes to obj.data.
+            why = f" ({'; '.join(bad)})" if bad else ""
+            self.report({"ERROR"}, f"No usable cone among the selected objects{why}")
+            return {"CANCELLED"}
         batches, skipped = read_lines(
             others, depsgraph, edge_mode=self.edge_mode, empty_mode=self.empty_mode,
             empty_axis=self.empty_axis, evaluated=self.evaluated,
         )
-        if not cones:
-            why = f" ({'; '.join(bad)})" if bad else ""
-            self.report({"ERROR"}, f"No usable cone among the selected objects{why}")
-            return {"CANCELLED"}
         if not batches:
             self.report({"ERROR"}, "No line among the selected objects (select meshes with "
                         f"edges, or empties){_skipped_text(skipped, bad)}")
             return {"CANCELLED"}
         table = merge(solve(cones, batches), self.merge_distance)
-        collection = markers.ensure_collection(context.scene, self.collection)
+        collection = markers.ensure_collection(context.scene, markers.collection_name(
+            self.collection))
         if self.marker_type == "VERTICES":
             if self.replace:
                 markers.clear(collection)
@@ -178,7 +129,9 @@ class OBJECT_OT_cone_hits_clear(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 - read by Blender, never mutated
 
     collection: StringProperty(
-        name="Collection", description="Collection of the markers", default=DEFAULT_COLLECTION
+        name="Collection",
+        description=f"Collection of the markers (empty: {DEFAULT_COLLECTION})",
+        default=DEFAULT_COLLECTION,
     )
 
     @classmethod
@@ -186,7 +139,7 @@ class OBJECT_OT_cone_hits_clear(bpy.types.Operator):
         return context.mode in _POLL_MODES
 
     def execute(self, context):
-        collection = markers.find_collection(self.collection)
+        collection = markers.find_collection(markers.collection_name(self.collection))
         removed = markers.clear(collection) if collection is not None else 0
         self.report({"INFO"}, f"Removed {_plural(removed, 'marker')}")
         _record_global_undo(context)
@@ -203,7 +156,8 @@ of a mesh cone, a spot's or a cone empty's cone) and turn the override on, to ed
 
     @classmethod
     def poll(cls, context):
-        return context.active_object is not None
+        obj = context.active_object
+        return obj is not None and obj.library is None
 
     def execute(self, context):
         obj = context.active_object

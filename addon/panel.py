@@ -7,9 +7,11 @@ import bpy
 
 from .cones import NotACone, read_cone
 from .markers import is_marker
+from .properties import SHARED_OPTIONS
 
-_PASSED_ON = ("edge_mode", "empty_mode", "empty_axis", "marker_type", "collection", "replace",
-              "merge_distance")
+_PASSED_ON = SHARED_OPTIONS  # the scene settings the Intersect button passes on
+# Drawn on its own below the others (see draw()).
+_MERGE = "merge_distance"
 _OVERRIDE = ("apex", "axis", "angle", "h_min", "height", "capped")
 # Status lines are wrapped to the sidebar's width, estimated from a generous average character
 # width of the UI font and the padding of the panel and its box (pixels at UI scale 1).
@@ -23,8 +25,7 @@ def status_text(obj, depsgraph=None):
     if obj is None:
         return "no active object"
     if is_marker(obj):
-        # Not read_cone(): reading a marker's Object.cone_hits settings replaces its tag with
-        # them before Blender 5.0 (the same custom property name).
+        # Not read_cone(): a marker is never a cone; show what it carries instead.
         if obj.type == "MESH":
             return f"Cone Hits markers: {len(obj.data.vertices)} hits as vertices"
         t = obj.get("t")
@@ -80,18 +81,20 @@ class VIEW3D_PT_cone_hits(bpy.types.Panel):
         layout.use_property_decorate = False
         settings = context.scene.cone_hits
         column = layout.column()
-        for name in _PASSED_ON[:-1]:
-            column.prop(settings, name)
+        for name in _PASSED_ON:
+            if name != _MERGE:
+                column.prop(settings, name)
         # The longest label: drawn inside its field, where it has the whole width.
         merge = column.column()
         merge.use_property_split = False
-        merge.prop(settings, "merge_distance")
+        merge.prop(settings, _MERGE)
         buttons = layout.column()
-        intersect = buttons.operator("object.cone_intersect", icon="MESH_CONE")
+        intersect = buttons.operator("object.cone_intersect", text="Intersect", icon="MESH_CONE")
         for name in _PASSED_ON:
             setattr(intersect, name, getattr(settings, name))
-        buttons.operator("object.cone_hits_clear", icon="TRASH").collection = settings.collection
-        buttons.operator("object.cone_hits_verify", icon="CHECKMARK")
+        clear = buttons.operator("object.cone_hits_clear", text="Clear Markers", icon="TRASH")
+        clear.collection = settings.collection
+        buttons.operator("object.cone_hits_verify", text="Verify", icon="CHECKMARK")
         obj = context.active_object
         box = layout.box()
         status = box.column(align=True)

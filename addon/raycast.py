@@ -10,18 +10,21 @@ Needs bpy / mathutils (import it lazily from code that must also run without Ble
         print(r.cone, r.source, r.ok, r.matched, r.max_deviation, r.tolerance, r.grazing)
 
 verify(objects_or_context, depsgraph=None, *, proxy_sides=256, tolerance_scale=1.0, **line_options)
-    objects: any iterable of objects, or a bpy Context (its selected objects and depsgraph).
-    Objects that read_cone() accepts are cones, the others line sources (read_lines() with the
-    operator's options edge_mode / empty_mode / empty_axis / evaluated). Analytic hits come from
-    addon.solve.solve(), the operator's own code path. Returns list[PairResult], one per (cone,
-    line batch) pair, in cone order then batch order. verify_pairs() does the same for cones and
-    batches the caller has already read (the batch checker), optionally with its own HitTable.
+    objects: any iterable of objects, or a bpy Context (its selected objects, those in edit mode,
+    and its depsgraph). Split as the operator splits them (addon.cones.split_selection): usable
+    cones are cones, unusable ones and markers are skipped, the others line sources
+    (read_lines() with the operator's options edge_mode / empty_mode / empty_axis / evaluated).
+    Analytic hits come from addon.solve.solve(), the operator's own code path. Returns
+    list[PairResult], one per (cone, line batch) pair, in cone order then batch order.
+    verify_pairs() does the same for cones and batches the caller has already read (the batch
+    checker), optionally with its own HitTable.
 
 The pieces, usable on their own:
 - Caster: all hits of many lines with one mesh, through ONE reused BVHTree in object space.
-  Caster.from_object(obj, depsgraph) (evaluated mesh; the edit-mode mesh of an object in edit
-  mode) or Caster.from_polygons(vertices, polygons). cast(origins, directions, t_min, t_max)
-  returns RayHits: the sorted parameters t on the caller's own lines (not distances), per line.
+  Caster.from_object(obj, depsgraph) (the evaluated mesh with its modifiers, in edit mode too:
+  the mesh read_cone() fits) or Caster.from_polygons(vertices, polygons).
+  cast(origins, directions, t_min, t_max) returns RayHits: the sorted parameters t on the
+  caller's own lines (not distances), per line.
 - proxy_polygons(cone, sides, height): the inscribed polygon mesh of an analytic cone. Spots,
   cone empties and marked cones are cast against it. It goes straight into a BVHTree, so no mesh
   datablock is ever created and none can be left behind.
@@ -140,21 +143,23 @@ class Caster:
 
     @classmethod
     def from_object(cls, obj, depsgraph) -> Caster:
-        """The evaluated mesh of obj (modifiers applied), or its edit-mode mesh in edit mode."""
-        if obj.mode == "EDIT":
-            import bmesh
-
-            bm = bmesh.from_edit_mesh(obj.data)
-            verts = np.array([v.co for v in bm.verts], dtype=np.float64)
-            return cls(BVHTree.FromBMesh(bm), verts)
+        """The evaluated mesh of obj (modifiers applied), in edit mode too: the mesh read_cone()
+        fitted. (BVHTree.FromObject gives an empty tree in edit mode, FromBMesh the edit mesh
+        without its modifiers.)"""
         evaluated = obj.evaluated_get(depsgraph)
         mesh = evaluated.to_mesh()
         try:
             verts = np.empty(len(mesh.vertices) * 3, dtype=np.float64)
             mesh.vertices.foreach_get("co", verts)
+            mesh.calc_loop_triangles()
+            tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
+            mesh.loop_triangles.foreach_get("vertices", tris)
         finally:
             evaluated.to_mesh_clear()
-        return cls(BVHTree.FromObject(obj, depsgraph), verts)
+        verts = verts.reshape(-1, 3)
+        tree = BVHTree.FromPolygons(verts.tolist(), tris.reshape(-1, 3).tolist(),
+                                    all_triangles=True)
+        return cls(tree, verts)
 
     def cast(self, origins, directions, t_min=-math.inf, t_max=math.inf) -> RayHits:
         """All hits of X(t) = origins + t directions, t in [t_min, t_max] (object space)."""
@@ -504,26 +509,23 @@ def verify(objects, depsgraph=None, *, proxy_sides: int = 256, tolerance_scale: 
            **line_options) -> list[PairResult]:
     """Raycast check of the cones among objects against the line sources among them.
 
-    objects: an iterable of objects, or a bpy Context (then its selected objects and, unless
-    given, its evaluated depsgraph). line_options go to addon.lines.read_lines (edge_mode,
-    empty_mode, empty_axis, evaluated).
+    objects: an iterable of objects, or a bpy Context (then its selected objects and those in
+    edit mode and, unless given, its evaluated depsgraph). They are split as Cone Intersect
+    splits them (addon.cones.split_selection). line_options go to addon.lines.read_lines
+    (edge_mode, empty_mode, empty_axis, evaluated).
     """
-    from .cones import NotACone, read_cone
+    from .cones import selection_sources, split_selection
     from .lines import read_lines
 
     if hasattr(objects, "selected_objects"):
         depsgraph = depsgraph or objects.evaluated_depsgraph_get()
-        objects = objects.selected_objects
+        objects = selection_sources(objects)
     if depsgraph is None:
         import bpy
 
         depsgraph = bpy.context.evaluated_depsgraph_get()
-    cones, others = [], []
-    for obj in objects:
-        try:
-            cones.append(read_cone(obj, depsgraph))
-        except NotACone:
-            others.append(obj)
+    # As the operator sees them: markers left out, unusable cones neither cones nor lines.
+    cones, _bad, others = split_selection(objects, depsgraph)
     batches, _skipped = read_lines(others, depsgraph, **line_options)
     return verify_pairs(cones, batches, depsgraph, proxy_sides=proxy_sides,
                         tolerance_scale=tolerance_scale)

@@ -16,24 +16,42 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import xml.etree.ElementTree as ET
 
 ROW_KEYS = ("path", "status", "error", "cones", "lines", "hits", "raycast_hits",
             "max_deviation", "tolerance", "grazing", "mismatches")
 STATUSES = ("pass", "fail", "error")
-# An error outranks a fail (issue 5): CI sees "broken input" before "wrong answer".
+# An error outranks a fail: a file that could not be checked may hide any number of wrong
+# answers, so CI must see "broken input" before "wrong answer".
 EXIT_CODES = {"pass": 0, "fail": 1, "error": 2}
+# What XML 1.0 does not allow in a document at all (not even escaped): most C0 controls,
+# surrogates and the non-characters U+FFFE, U+FFFF.
+XML_FORBIDDEN = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
+# Control characters made visible in the text table (a terminal would act on them).
+CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
+
+
+def displayable(text: str) -> str:
+    """text (a file name, or a message quoting one) as printable Unicode: the bytes of a name
+    that are not UTF-8 (Python holds them as lone surrogates) become backslash escapes such as
+    \\xff, so the text can be written to any UTF-8 stream, JSON or XML without an error."""
+    try:
+        data = os.fsencode(text)
+    except UnicodeEncodeError:
+        data = text.encode("utf-8", "surrogatepass")
+    return data.decode("utf-8", "backslashreplace")
 
 
 def new_row(path: str) -> dict:
-    return {"path": path, "status": "pass", "error": None, "cones": None, "lines": None,
-            "hits": None, "raycast_hits": None, "max_deviation": None, "tolerance": None,
-            "grazing": None, "mismatches": []}
+    return {"path": displayable(path), "status": "pass", "error": None, "cones": None,
+            "lines": None, "hits": None, "raycast_hits": None, "max_deviation": None,
+            "tolerance": None, "grazing": None, "mismatches": []}
 
 
 def error_row(path: str, reason: str) -> dict:
     row = new_row(path)
-    row.update(status="error", error=reason)
+    row.update(status="error", error=displayable(reason))
     return row
 
 
@@ -111,14 +129,22 @@ class Table:
     """Rows printed as they come, with columns sized for the longest file name."""
 
     def __init__(self, paths: list[str], stream):
-        self.width = max([len(HEADER[0]), *map(len, paths)])
+        self.width = max([len(HEADER[0]), *(len(_printable(p)) for p in paths)])
         self.stream = stream
         self._line(HEADER)
 
     def _line(self, cells):
         file, cones, lines, hits, deviation, grazing, status = cells
-        self.stream.write(f"{file:<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
-                          f"{deviation:>17}  {grazing:>7}  {status}\n")
+        self._write(f"{_printable(file):<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
+                    f"{deviation:>17}  {grazing:>7}  {_printable(status)}\n")
+
+    def _write(self, text: str) -> None:
+        try:
+            self.stream.write(text)
+        except UnicodeEncodeError:
+            # A stream that cannot take every character (PYTHONIOENCODING=ascii, a C locale).
+            encoding = getattr(self.stream, "encoding", None) or "ascii"
+            self.stream.write(text.encode(encoding, "backslashreplace").decode(encoding))
         self.stream.flush()
 
     def row(self, row: dict) -> None:
@@ -131,9 +157,13 @@ class Table:
         took = f" in {seconds:.1f} s" if seconds is not None else ""
         files = "1 file" if s["files"] == 1 else f"{s['files']} files"
         errors = "1 error" if s["errors"] == 1 else f"{s['errors']} errors"
-        self.stream.write(f"{files}{took}: {s['passed']} passed, {s['failed']} failed, "
-                          f"{errors}\n")
-        self.stream.flush()
+        self._write(f"{files}{took}: {s['passed']} passed, {s['failed']} failed, {errors}\n")
+
+
+def _printable(text: str) -> str:
+    # One line per file, and nothing a terminal would act on (an escape sequence in a name).
+    return CONTROL.sub(lambda m: m[0].encode("unicode_escape").decode("ascii"),
+                       displayable(text))
 
 
 # --------------------------------------------------------------------------------------- JUnit
@@ -181,9 +211,17 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
     root = ET.Element("testsuites", name=name, tests=str(cases), failures=str(failures),
                       errors=str(errors), time=f"{total_time:.3f}")
     root.append(suite)
+    for element in root.iter():
+        element.text = _xml(element.text)
+        for key, value in element.attrib.items():
+            element.set(key, _xml(value))
     text = ET.tostring(root, encoding="unicode")
     _write_atomically(path, '<?xml version="1.0" encoding="UTF-8"?>\n' + text + "\n")
 
+
+def _xml(text):
+    # ElementTree escapes &, < and quotes but writes any character: drop those XML forbids.
+    return None if text is None else XML_FORBIDDEN.sub("", displayable(text))
 
 
 def clean(value):
@@ -197,4 +235,6 @@ def clean(value):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
+    if isinstance(value, str):
+        return displayable(value)
     return value

@@ -120,30 +120,77 @@ def _hash(cone, cells):
         cells[:, 2] * 2654435761)
 
 
+# Cells are never finer than this fraction of the hits' extent: cell coordinates stay far below
+# the int64 range whatever the merge distance (floor(points / 1e-30) would overflow).
+FINEST_CELL = 2.0**-40
+# Candidate pairs are gathered at most this many at a time (bounded memory).
+CHUNK = 1 << 22
+
+
+def _star(table):
+    """(first hit of its cone, hit) for every other hit: each cone's hits as one group."""
+    order = np.lexsort((np.arange(len(table)), table.cone))
+    cones = table.cone[order]
+    starts = np.flatnonzero(np.r_[True, cones[1:] != cones[:-1]])
+    first = np.repeat(order[starts], np.diff(np.r_[starts, len(order)]))
+    keep = first != order
+    return first[keep], order[keep]
+
+
+def _cells(points, distance):
+    """Integer grid cells of size distance (at least FINEST_CELL of the extent) from the lowest
+    corner of points: coordinates in [0, 2**40], never an int64 overflow."""
+    lo = points.min(axis=0)
+    cell = max(distance, float((points.max(axis=0) - lo).max()) * FINEST_CELL)
+    return np.floor((points - lo) / cell).astype(np.int64)
+
+
 def _close_pairs(table, distance):
-    """(i, j), i < j: hits of the same cone closer than distance (grid of cells of that size)."""
-    cells = np.floor(table.points / distance).astype(np.int64)
+    """(i, j): hits of the same cone closer than distance, enough of them to chain every group.
+
+    Hits closer than distance are found in a grid of cells of that size (relative to the
+    lowest corner, at least FINEST_CELL of the extent). When the whole bounding box is shorter
+    than distance, every hit of a cone is close to every other: one pair per hit instead of all.
+    """
+    lo = table.points.min(axis=0)
+    span = table.points.max(axis=0) - lo
+    if distance > float(np.linalg.norm(span)):
+        return _star(table)
+    cells = _cells(table.points, distance)
     keys = _hash(table.cone, cells)
     order = np.argsort(keys, kind="stable")
     sorted_keys = keys[order]
     found_i, found_j = [], []
     for offset in _NEIGHBOURS:
         probe = _hash(table.cone, cells + offset)
-        lo = np.searchsorted(sorted_keys, probe, "left")
-        counts = np.searchsorted(sorted_keys, probe, "right") - lo
-        i = np.repeat(np.arange(len(table)), counts)
-        within = np.arange(len(i)) - np.repeat(np.cumsum(counts) - counts, counts)
-        j = order[np.repeat(lo, counts) + within]
-        keep = (i < j) & (table.cone[i] == table.cone[j])
-        i, j = i[keep], j[keep]
-        close = np.linalg.norm(table.points[i] - table.points[j], axis=1) < distance
-        found_i.append(i[close])
-        found_j.append(j[close])
+        lo_rows = np.searchsorted(sorted_keys, probe, "left")
+        counts = np.searchsorted(sorted_keys, probe, "right") - lo_rows
+        ends = np.cumsum(counts)
+        start = 0
+        while start < len(table):
+            # Rows start:stop hold at most CHUNK candidates (or one row, however many).
+            stop = max(start + 1, int(np.searchsorted(ends, ends[start] - counts[start] + CHUNK,
+                                                      "right")))
+            rows = np.arange(start, min(stop, len(table)))
+            n = counts[rows]
+            i = np.repeat(rows, n)
+            within = np.arange(len(i)) - np.repeat(np.cumsum(n) - n, n)
+            j = order[np.repeat(lo_rows[rows], n) + within]
+            keep = (i < j) & (table.cone[i] == table.cone[j])
+            i, j = i[keep], j[keep]
+            close = np.linalg.norm(table.points[i] - table.points[j], axis=1) < distance
+            found_i.append(i[close])
+            found_j.append(j[close])
+            start = rows[-1] + 1
     return np.concatenate(found_i), np.concatenate(found_j)
 
 
 def merge(table: HitTable, distance: float) -> HitTable:
-    """Hits of the same cone closer than distance (chained) become one, at their mean."""
+    """Hits of the same cone closer than distance (chained) become one, at their mean.
+
+    A merged hit sits at the mean of its group but keeps the t, kind, batch and index of the
+    group's first hit (lowest row): t is that hit's parameter on its own line, not the mean's.
+    """
     if distance <= 0.0 or len(table) < 2:
         return table
     i, j = _close_pairs(table, distance)

@@ -460,8 +460,10 @@ def test_help_and_usage_errors(cli):
     assert shown.returncode == 0
     for flag in ("--recursive", "--collection", "--edge-mode", "--empty-mode", "--empty-axis",
                  "--proxy-sides", "--tolerance-scale", "--write-expectations", "--save-markers",
-                 "--json", "--junit", "--jobs", "--isolate", "--shard", "merge"):
+                 "--json", "--junit", "--jobs", "--isolate", "--timeout", "--shard", "merge"):
         assert flag in shown.stdout
+    # One hanging file must not stall a run forever: --timeout has a default, and says so.
+    assert "cannot stall the run (default 600)" in " ".join(shown.stdout.split())
     assert cli.run().returncode == 2
     assert cli.run("x.blend", "--shard", "3/2").returncode == 2
 
@@ -493,3 +495,99 @@ def test_a_crash_on_one_file_costs_only_that_file(tmp_path):
     else:
         assert "SIGSEGV" in error
     assert rows["good.blend"]["status"] == rows["hostile.blend"]["status"] == "pass"
+
+
+def test_timeout_has_a_default():
+    from addon.check import build_parser
+
+    assert build_parser().parse_args(["x.blend"]).timeout == 600
+
+
+EDIT_MODE_SAVER = """\
+import os, sys, bpy
+source, target = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
+lines = bpy.data.objects["Lines"]
+for obj in bpy.context.view_layer.objects:
+    obj.select_set(False)
+bpy.context.view_layer.objects.active = lines
+lines.select_set(True)
+bpy.ops.object.mode_set(mode="EDIT")
+bpy.ops.mesh.select_all(action="DESELECT")
+bpy.ops.wm.save_as_mainfile(filepath=target)
+print("SAVED IN", bpy.context.mode)
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def test_a_file_saved_in_edit_mode_is_checked_with_all_its_edges(cli, files, tmp_path):
+    """Such a file reopens in edit mode; the line reader would then see only the selected
+    edges of the edited mesh (here none of them)."""
+    folder, _ = files
+    saver = tmp_path / "save_in_edit_mode.py"
+    saver.write_text(EDIT_MODE_SAVER)
+    edited = tmp_path / "edited.blend"
+    saved = cli.run_script(str(saver), str(folder / "good.blend"), str(edited))
+    assert "SAVED IN EDIT_MESH" in saved.stdout, saved.stdout + saved.stderr
+    result = cli.run(edited, "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert (row["status"], row["lines"], row["hits"], row["raycast_hits"]) == ("pass", 5, 8, 8)
+
+
+def test_odd_file_names_are_reported_and_printed_without_an_error(cli, files, tmp_path):
+    """A name that is not UTF-8 (byte 0xff) and one with an escape character, printed to a
+    strict UTF-8 stdout: every output shows them, escaped, and nothing is lost."""
+    folder, _ = files
+    odd = tmp_path / "odd"
+    odd.mkdir()
+    bad_bytes = os.fsdecode(b"bad\xffname.blend")
+    escape = "esc\x1b[31mred.blend"
+    for name in (bad_bytes, escape):
+        shutil.copy(folder / "good.blend", odd / name)
+    env = dict(os.environ, PYTHONIOENCODING="utf-8:strict")
+    result = cli.run(odd, "--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml", env=env)
+    assert result.returncode == 0, result.stdout + result.stderr
+    rows = _rows(_report(tmp_path / "r.json"))
+    assert set(rows) == {"bad\\xffname.blend", escape}
+    assert all(row["status"] == "pass" and row["hits"] == 8 for row in rows.values()), rows
+    assert "bad\\xffname.blend" in result.stdout and "esc\\x1b[31mred.blend" in result.stdout
+    assert "\x1b" not in result.stdout
+    names = {os.path.basename(c.get("name"))
+             for c in ET.parse(tmp_path / "r.xml").getroot().iter("testcase")}
+    assert names == {"bad\\xffname.blend", "esc[31mred.blend"}
+
+
+def test_the_reports_are_written_even_when_printing_fails(tmp_path, monkeypatch):
+    from addon import check, report
+
+    def broken_row(self, row):
+        raise OSError("stdout is gone")
+
+    monkeypatch.setattr(report.Table, "row", broken_row)
+    missing = str(tmp_path / "missing.blend")
+    assert check.main([missing, "--json", str(tmp_path / "r.json"), "--junit",
+                       str(tmp_path / "r.xml")]) == 2
+    rows = _report(tmp_path / "r.json")["files"]
+    assert [(row["path"], row["error"]) for row in rows] == [(missing, "no such file or folder")]
+    ET.parse(tmp_path / "r.xml")
+
+
+def test_checker_processes_start_when_the_package_has_another_name(cli, files, tmp_path):
+    """Installed as vendor.cone_hits on an import path set up at run time, not as addon."""
+    if cli.name != "python":
+        pytest.skip("the Blender binary runs the checker as a file already")
+    folder, _ = files
+    shutil.copytree(os.path.join(ROOT, "addon"), tmp_path / "vendor" / "cone_hits",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    code = ("import sys\n"
+            f"sys.path.insert(0, {str(tmp_path)!r})\n"
+            "from vendor.cone_hits.check import main\n"
+            f"sys.exit(main([{str(folder / 'good.blend')!r}, '--json', 'r.json']))\n")
+    result = subprocess.run([sys.executable, "-c", code], cwd=elsewhere, capture_output=True,
+                            text=True, timeout=TIMEOUT)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert _report(elsewhere / "r.json")["files"][0]["hits"] == 8

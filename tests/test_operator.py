@@ -350,3 +350,49 @@ def test_edit_mode_runs_leave_edit_mode_on_and_no_data_behind():
     assert scenes.markers() == [] and len(bpy.data.texts) == 0
     assert bpy.context.mode == "EDIT_MESH"
     bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_no_cone_in_edit_mode_cancels_before_writing_the_edit_mesh():
+    edges = scenes.add_edges("Edges", [(0, 0, 0)], [(1, 0, 0)])
+    scenes.edit_mode(edges)
+    bpy.ops.transform.translate(value=(0, 0, 1))  # in the edit mesh only, not yet in obj.data
+    with pytest.raises(RuntimeError, match="No usable cone"):
+        bpy.ops.object.cone_intersect()
+    # read_lines() would have written the edit mesh to obj.data (update_from_editmode).
+    assert [v.co.z for v in edges.data.vertices] == [0.0, 0.0]
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+@pytest.mark.parametrize("name", ["", "   "])
+def test_an_empty_collection_name_uses_the_default_collection(name):
+    cone = scenes.add_cone()
+    scenes.select(cone, lines_through(cone, n=30, seed=3))
+    collections = len(bpy.data.collections)
+    for _ in range(2):
+        assert bpy.ops.object.cone_intersect(collection=name) == {"FINISHED"}
+    made = scenes.markers()
+    assert made and len(bpy.data.collections) == collections + 1
+    assert bpy.data.collections.get("Collection") is None
+    assert len(made) == len({m.name for m in made}) == len(marker_points(made))
+    assert len(made) == len(analytic(cone, bpy.data.objects["Edges"])[0])
+    assert bpy.ops.object.cone_hits_clear(collection=name) == {"FINISHED"}
+    assert scenes.markers() == []
+    description = bpy.ops.object.cone_intersect.get_rna_type().properties["collection"].description
+    assert "empty: Cone Hits" in description
+
+
+def test_mark_as_cone_is_unavailable_for_a_library_linked_object(tmp_path):
+    cone = scenes.add_cone("Linked Cone")
+    path = str(tmp_path / "lib.blend")
+    bpy.data.libraries.write(path, {cone})
+    bpy.data.objects.remove(cone)
+    with bpy.data.libraries.load(path, link=True) as (_source, target):
+        target.objects = ["Linked Cone"]
+    linked = target.objects[0]
+    scenes.link(linked)
+    scenes.select(linked)
+    assert linked.library is not None
+    assert not bpy.ops.object.cone_hits_mark.poll()
+    local = scenes.add_cone()
+    scenes.select(local)
+    assert bpy.ops.object.cone_hits_mark.poll()

@@ -3,6 +3,7 @@ window: the UI test does that)."""
 
 import math
 
+import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
@@ -124,3 +125,103 @@ def test_status_of_a_marker_names_its_hit_and_leaves_it_a_marker(scene):
     (points,) = scenes.markers()
     assert status_text(points) == "Cone Hits markers: 2 hits as vertices"
     assert bpy.ops.object.cone_hits_clear() == {"FINISHED"} and scenes.markers() == []
+
+
+class _NoCopy:
+    """obj as read_cone() sees it, but refusing to_mesh(): the status must count vertices first."""
+
+    def __init__(self, obj):
+        self._obj = obj
+
+    def __getattr__(self, name):
+        return getattr(self._obj, name)
+
+    def get(self, *args):
+        return self._obj.get(*args)
+
+    def evaluated_get(self, depsgraph):
+        return _NoCopy(self._obj.evaluated_get(depsgraph))
+
+    def to_mesh(self, *args, **kwargs):
+        raise AssertionError("to_mesh() copied the mesh")
+
+
+def big_mesh(n=140_000):
+    mesh = bpy.data.meshes.new("Big")
+    mesh.vertices.add(n)
+    mesh.vertices.foreach_set("co", np.random.default_rng(0).normal(size=3 * n).astype(np.float32))
+    mesh.edges.add(n // 2)
+    mesh.edges.foreach_set("vertices", np.arange(n, dtype=np.int32))
+    mesh.update()
+    return scenes.link(bpy.data.objects.new("Big", mesh))
+
+
+@pytest.mark.parametrize("mode", ["modifier", "edit"])
+def test_status_of_a_big_mesh_counts_its_vertices_without_copying_it(scene, mode):
+    obj = big_mesh()
+    scenes.select(obj)
+    if mode == "modifier":
+        obj.modifiers.new("Lift", "DISPLACE")
+    else:
+        bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        assert status_text(_NoCopy(obj), depsgraph) == "not a cone (too many vertices for a cone)"
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_status_of_cones_in_edit_mode_and_with_modifiers_is_unchanged(scene):
+    cone = scenes.add_cone()
+    scenes.select(cone)
+    want = "mesh cone: 32 sides, half-angle 26.57°, height 2 m, closed"
+    assert status_text(_NoCopy(cone), bpy.context.evaluated_depsgraph_get()) == want
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        assert status_text(cone, bpy.context.evaluated_depsgraph_get()) == want
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    cone.modifiers.new("Lift", "DISPLACE").direction = "Z"
+    assert status_text(cone, bpy.context.evaluated_depsgraph_get()) == want
+
+
+class _Recorder:
+    """A stand-in layout that records what the panel draws."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def __getattr__(self, name):
+        if name in ("column", "row", "box"):
+            return lambda *args, **kwargs: _Recorder(self.log)
+        if name == "operator":
+            def operator(idname, **kwargs):
+                self.log.append((idname, kwargs.get("text")))
+                return type("Properties", (), {})()
+            return operator
+        return lambda *args, **kwargs: None
+
+
+def test_panel_buttons_are_labelled_as_the_issue_names_them(scene):
+    log = []
+    cone = scenes.add_cone()
+    scenes.select(cone)
+    VIEW3D_PT_cone_hits.draw(type("Panel", (), {"layout": _Recorder(log)})(), bpy.context)
+    labels = dict(log)
+    assert labels["object.cone_intersect"] == "Intersect"
+    assert labels["object.cone_hits_clear"] == "Clear Markers"
+    assert labels["object.cone_hits_verify"] == "Verify"
+    assert bpy.ops.object.cone_intersect.get_rna_type().name == "Cone Intersect"
+
+
+def test_scene_settings_match_the_operators_options(scene):
+    settings = bpy.types.Scene.bl_rna.properties["cone_hits"].fixed_type.properties
+    op = bpy.ops.object.cone_intersect.get_rna_type().properties
+    for name in ("edge_mode", "empty_mode", "empty_axis", "marker_type", "collection",
+                 "replace", "merge_distance"):
+        mine, theirs = settings[name], op[name]
+        assert mine.description and mine.description == theirs.description, name
+        assert (mine.name, mine.subtype, getattr(mine, "unit", None)) == (
+            theirs.name, theirs.subtype, getattr(theirs, "unit", None)), name
+    merge = settings["merge_distance"]
+    assert (merge.unit, merge.hard_min, merge.soft_max) == ("LENGTH", 0.0, 1.0)

@@ -289,3 +289,45 @@ def test_world_lengths_follow_the_object_matrix(mesh_cone):
     doubled = compared(caster, 64, origins, directions, line, points, matrix=np.diag([2, 2, 2, 1]))
     np.testing.assert_allclose(doubled.deviations, 2 * plain.deviations, rtol=1e-9)
     np.testing.assert_allclose(doubled.tolerances, 2 * plain.tolerances, rtol=1e-9)
+
+
+def test_edit_mode_caster_sees_the_evaluated_mesh_with_its_modifiers(mesh_cone):
+    obj, _ = mesh_cone(vertices=16)
+    displace = obj.modifiers.new("Lift", "DISPLACE")
+    displace.direction, displace.strength, displace.mid_level = "Z", 1.0, 0.0  # +1 along z
+    displace.show_in_editmode = True
+    origin, direction = np.array([[0.1, 0.05, 10.0]]), np.array([[0.0, 0.0, -1.0]])
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    in_object_mode = hits_of(raycast.Caster.from_object(obj, depsgraph), origin[0], direction[0])
+    assert len(in_object_mode) == 2 and min(in_object_mode) < 9.0  # the lifted apex region
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        caster = raycast.Caster.from_object(obj, depsgraph)
+        np.testing.assert_allclose(hits_of(caster, origin[0], direction[0]), in_object_mode,
+                                   atol=1e-6)
+        from addon.cones import read_cone
+
+        # The cone read_cone() fits in edit mode is the lifted one too.
+        np.testing.assert_allclose(read_cone(obj, depsgraph).cone.vertex, [0, 0, 2], atol=1e-6)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_verify_skips_unusable_cones_and_markers_as_line_sources():
+    from addon.lines import MARKER_TAG
+    from tests import scenes
+
+    with scenes.add_on_registered():
+        scenes.reset()
+        cone = scenes.add_cone(vertices=64)
+        edges = scenes.add_edges("Edges", [(-3, 0, 0)], [(3, 0, 0)])
+        flat = scenes.add_empty("Flat Cone", display_type="CONE", scale=(0, 0, 0))
+        squashed = scenes.add_cone("Squashed", scale=(1, 0, 1), location=(0, 0, 3))
+        marker = scenes.add_empty("Marker", location=(0, 0, 0.2))
+        marker[MARKER_TAG] = 1
+        scenes.select(cone, edges, flat, squashed, marker)
+        results = raycast.verify(bpy.context, edge_mode="SEGMENT", empty_mode="LINE",
+                                 empty_axis="X")
+        assert [(r.cone, r.source) for r in results] == [("Cone", "Edges")]
+        assert all(r.ok for r in results)

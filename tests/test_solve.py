@@ -8,7 +8,7 @@ import pytest
 
 from addon.cones import SceneCone
 from addon.lines import LineBatch
-from addon.solve import merge, solve
+from addon.solve import HitTable, _close_pairs, merge, solve
 from addon.solver import Cone, Kind, intersect
 
 
@@ -156,3 +156,64 @@ def test_merge_makes_one_marker_per_chain_of_close_hits(distance):
     assert 0 < len(merged) == len(groups) < len(table)
     means = np.array([table.points[label == g].mean(axis=0) for g in groups])
     np.testing.assert_allclose(merged.points, means, atol=1e-12)
+
+
+def hit_table(points, cone):
+    """A HitTable of the given points (t, index: the row), for merge()."""
+    n = len(points)
+    rows = np.arange(n)
+    return HitTable(np.asarray(points, float), rows.astype(float), np.zeros(n, np.int64),
+                    np.asarray(cone, np.int64), np.zeros(n, np.int64), rows,
+                    np.zeros((2, 1), np.int64), n)
+
+
+@pytest.fixture(scope="module")
+def many_hits():
+    rng = np.random.default_rng(5)
+    return hit_table(rng.uniform(-2, 2, size=(20_000, 3)), rng.integers(0, 2, 20_000))
+
+
+def test_a_tiny_merge_distance_keeps_every_hit_and_finds_no_pair(many_hits):
+    # floor(points / 1e-30) overflowed int64: every hit in one cell, all pairs compared.
+    from addon import solve as solve_module
+
+    cells = solve_module._cells(many_hits.points, 1e-30)
+    assert cells.min() >= 0 and cells.max() <= 2**40
+    assert len(np.unique(cells, axis=0)) == len(many_hits)  # one hit per cell
+    i, _j = _close_pairs(many_hits, 1e-30)
+    assert len(i) == 0
+    merged = merge(many_hits, 1e-30)
+    assert len(merged) == len(many_hits)
+    np.testing.assert_array_equal(merged.points, many_hits.points)
+
+
+def test_a_huge_merge_distance_makes_one_marker_per_cone_from_few_pairs(many_hits):
+    i, j = _close_pairs(many_hits, 1e6)
+    assert len(i) < len(many_hits)  # enough to chain each cone's hits, not all pairs
+    assert (many_hits.cone[i] == many_hits.cone[j]).all()
+    merged = merge(many_hits, 1e6)
+    assert merged.cone.tolist() == [0, 1]
+    for c in (0, 1):
+        mine = many_hits.cone == c
+        np.testing.assert_allclose(merged.points[c], many_hits.points[mine].mean(axis=0))
+        assert merged.index[c] == np.flatnonzero(mine)[0]
+
+
+def test_identical_hits_merge_at_any_tiny_distance():
+    table = hit_table([(1.0, 2.0, 3.0), (1.0, 2.0, 3.0), (1.0, 2.0, 3.5)], [0, 0, 0])
+    assert len(merge(table, 1e-30)) == 2
+    assert len(merge(table, 0.6)) == 1
+
+
+def test_a_merged_hit_keeps_its_first_hits_t_kind_and_index():
+    table = hit_table([(0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (5.0, 0.0, 0.0)], [0, 0, 0])
+    table.kind[:] = [2, 1, 1]
+    merged = merge(table, 0.2)
+    assert len(merged) == 2
+    np.testing.assert_allclose(merged.points[0], [0.05, 0, 0])
+    assert (merged.t[0], merged.kind[0], merged.index[0]) == (0.0, 2, 0)
+    assert "first hit" in merge.__doc__
+    pytest.importorskip("bpy")
+    from addon.properties import MERGE_DESCRIPTION
+
+    assert "t, kind and index of the group's first hit" in MERGE_DESCRIPTION
