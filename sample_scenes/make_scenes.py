@@ -368,19 +368,14 @@ def render(blend: pathlib.Path, png: pathlib.Path, size=(640, 360)) -> None:
     """Render a scene with its hits in Workbench. The hit points come from addon.solve (what the
     operator marks); beams, lasers and hits get stand-in geometry, since lights, edges and
     empties do not render."""
-    from addon.cones import NotACone, read_cone
+    from addon.cones import split_selection
     from addon.lines import read_lines
     from addon.solve import solve
 
     bpy.ops.wm.open_mainfile(filepath=str(blend), load_ui=False, use_scripts=False)
     scene = bpy.context.scene
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    cones, others = [], []
-    for obj in scene.objects:
-        try:
-            cones.append(read_cone(obj, depsgraph))
-        except NotACone:
-            others.append(obj)
+    cones, _, others = split_selection(scene.objects, depsgraph)
     hits = solve(cones, read_lines(others, depsgraph)[0]).points
     dress = bpy.data.collections.new("Dressing")
     scene.collection.children.link(dress)

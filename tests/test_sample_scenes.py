@@ -46,15 +46,10 @@ def expectations(path):
 
 def split(scene, depsgraph):
     """Cones and line sources among all objects of the scene, as the checker takes them."""
-    from addon.cones import NotACone, read_cone
+    from addon.cones import split_selection
     from addon.lines import read_lines
 
-    cones, others = [], []
-    for obj in scene.objects:
-        try:
-            cones.append(read_cone(obj, depsgraph))
-        except NotACone:
-            others.append(obj)
+    cones, _, others = split_selection(scene.objects, depsgraph)
     batches, _ = read_lines(others, depsgraph)
     return cones, batches
 
