@@ -12,16 +12,7 @@ bpy = pytest.importorskip("bpy")
 from addon.cones import BadCone, NotACone, read_cone  # noqa: E402
 from tests import scenes  # noqa: E402
 
-
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    with scenes.add_on_registered():
-        yield
-
-
-@pytest.fixture(autouse=True)
-def scene():
-    return scenes.reset()
+pytestmark = pytest.mark.usefixtures("scene")  # registered add-on, fresh scene: conftest.py
 
 
 def depsgraph():

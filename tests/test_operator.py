@@ -18,16 +18,7 @@ from addon.markers import tagged  # noqa: E402
 from addon.solver import Kind, intersect  # noqa: E402
 from tests import scenes  # noqa: E402
 
-
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    with scenes.add_on_registered():
-        yield
-
-
-@pytest.fixture(autouse=True)
-def scene():
-    return scenes.reset()
+pytestmark = pytest.mark.usefixtures("scene")  # registered add-on, fresh scene: conftest.py
 
 
 def analytic(cone_obj, line_obj, **options):
