@@ -77,6 +77,7 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
+from .solve import solve, to_local
 from .solver import Cone, Kind, intersect
 
 __all__ = [
@@ -429,13 +430,6 @@ def _through_open_rim(cone: Cone, sides: int, o, d, lo, hi) -> np.ndarray:
     return rim
 
 
-def _local_lines(matrix_world: np.ndarray, batch):
-    """A world-space LineBatch in an object's local frame (t is unchanged by affine maps)."""
-    inverse = np.linalg.inv(matrix_world)
-    origins = batch.origins @ inverse[:3, :3].T + inverse[:3, 3]
-    return origins, batch.directions @ inverse[:3, :3].T
-
-
 def proxy_height(cone: Cone, origins, directions, t_min, t_max) -> float:
     """How far the proxy of an infinite cone must reach for these lines.
 
@@ -468,12 +462,10 @@ def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256
     against a proxy of proxy_sides sides."""
     import bpy
 
-    from .solve import solve
-
     table = solve(cones, batches) if hits is None else hits
     results = []
     for ci, sc in enumerate(cones):
-        locals_ = [_local_lines(sc.matrix_world, b) for b in batches]
+        locals_ = [to_local(sc.matrix_world, b.origins, b.directions) for b in batches]
         if sc.source == "MESH":
             caster = Caster.from_object(bpy.data.objects[sc.obj_name], depsgraph)
             sides = sc.sides

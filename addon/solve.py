@@ -78,13 +78,18 @@ def _candidates(sphere, bounds):
     return np.flatnonzero(np.einsum("ij,ij->i", gap, gap) <= radius**2)
 
 
+def to_local(matrix_world: np.ndarray, origins: np.ndarray, directions: np.ndarray):
+    """World lines in an object's local frame (float64; t is unchanged by the affine map)."""
+    inverse = np.linalg.inv(matrix_world)
+    return origins @ inverse[:3, :3].T + inverse[:3, 3], directions @ inverse[:3, :3].T
+
+
 def solve(cones, batches) -> HitTable:
     """All hits of all batches with all cones (SceneCone / LineBatch lists)."""
     pairs = np.zeros((len(cones), len(batches)), dtype=np.int64)
     parts = []
     bounds = [_bounds(b) for b in batches]
     for ci, scene_cone in enumerate(cones):
-        inverse = np.linalg.inv(scene_cone.matrix_world)
         sphere = _bounding_sphere(scene_cone)
         for bi, (batch, box) in enumerate(zip(batches, bounds, strict=True)):
             rows = _candidates(sphere, box)
@@ -93,9 +98,9 @@ def solve(cones, batches) -> HitTable:
             elif len(rows) == 0:
                 continue
             origins, directions = batch.origins[rows], batch.directions[rows]
-            hits = intersect(scene_cone.cone, origins @ inverse[:3, :3].T + inverse[:3, 3],
-                             directions @ inverse[:3, :3].T, batch.t_min[rows],
-                             batch.t_max[rows])
+            hits = intersect(scene_cone.cone,
+                             *to_local(scene_cone.matrix_world, origins, directions),
+                             batch.t_min[rows], batch.t_max[rows])
             # SEGMENT ends may be +-inf (a ray along a generator): only finite ends are hits.
             line, end = np.nonzero(np.isfinite(hits.t))
             t = hits.t[line, end]
