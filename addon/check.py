@@ -74,7 +74,6 @@ import traceback  # noqa: E402
 from . import report  # noqa: E402
 
 EXPECTED_KEY = "cone_hits_expected"
-MARKERS_COLLECTION = "Cone Hits"
 # Progress goes to stderr from this many files on (below it the table itself is progress).
 PROGRESS_FROM = 5
 # Raycast disagreements listed per (cone, source) pair in a report; the counts cover them all.
@@ -164,6 +163,9 @@ def _cores() -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # The operator's own tables, so the flags cannot drift from what read_lines accepts.
+    from .lines import AXES, EDGE_RANGES, EMPTY_RANGES
+
     parser = argparse.ArgumentParser(
         prog=_prog(), formatter_class=argparse.RawDescriptionHelpFormatter,
         description=HELP_DESCRIPTION, epilog=HELP_EPILOG.format(prog=_prog()))
@@ -174,12 +176,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--collection", metavar="NAME",
                         help="line sources only from this collection (cones from the whole "
                         "scene); a file without it is an error")
-    parser.add_argument("--edge-mode", choices=("SEGMENT", "RAY", "LINE"), default="SEGMENT",
+    parser.add_argument("--edge-mode", choices=tuple(EDGE_RANGES), default="SEGMENT",
                         help="a mesh edge is the segment, a ray from its first vertex through "
                         "the second, or the infinite line (default SEGMENT)")
-    parser.add_argument("--empty-mode", choices=("RAY", "LINE"), default="RAY",
+    parser.add_argument("--empty-mode", choices=tuple(EMPTY_RANGES), default="RAY",
                         help="an empty is a ray along its axis or the whole line (default RAY)")
-    parser.add_argument("--empty-axis", choices=("X", "Y", "Z", "-X", "-Y", "-Z"), default="Z",
+    parser.add_argument("--empty-axis", choices=tuple(AXES), default="Z",
                         help="the empty's local axis (default Z)")
     parser.add_argument("--proxy-sides", type=_positive(int), default=256, metavar="N",
                         help="sides of the proxy mesh that spots, cone empties and marked cones "
@@ -755,6 +757,7 @@ def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_t
         raise CheckError(f"refusing to overwrite the original with a copy: {target}")
     os.makedirs(os.path.dirname(target), exist_ok=True)
     from . import markers
+    from .properties import DEFAULT_COLLECTION
 
     if counts is not None:
         previous = scene.get(EXPECTED_KEY)
@@ -766,7 +769,7 @@ def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_t
             scene[EXPECTED_KEY] = previous
         return
     table, cones, batches = hits
-    collection = markers.ensure_collection(scene, MARKERS_COLLECTION)
+    collection = markers.ensure_collection(scene, DEFAULT_COLLECTION)
     markers.clear(collection)
     if table is not None and len(table):
         if marker_type == "VERTICES":
