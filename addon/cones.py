@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .conefit import MAX_VERTICES, BadCone, NotACone, fit_cone
-from .lines import is_marker
+from .lines import is_marker, vertices_and_edges
 from .solver import Cone
 
 __all__ = ("BadCone", "NotACone", "SceneCone", "mesh_arrays", "read_cone", "selection_sources",
@@ -112,14 +112,11 @@ def mesh_arrays(obj, depsgraph=None):
 def _arrays(mesh):
     if len(mesh.vertices) > MAX_VERTICES:
         raise NotACone("too many vertices for a cone")
-    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    edges = np.empty(len(mesh.edges) * 2, dtype=np.int32)
-    mesh.edges.foreach_get("vertices", edges)
+    co, edges = vertices_and_edges(mesh)
     loop_edges = np.empty(len(mesh.loops), dtype=np.int32)
     mesh.loops.foreach_get("edge_index", loop_edges)
     edge_faces = np.bincount(loop_edges, minlength=len(mesh.edges))
-    return co.astype(np.float64).reshape(-1, 3), edges.reshape(-1, 2), edge_faces
+    return co, edges, edge_faces
 
 
 def _mesh_cone(obj, depsgraph):

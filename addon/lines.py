@@ -55,12 +55,17 @@ def _edge_arrays(obj, depsgraph, evaluated):
     return _arrays(obj.data, selected_only=False)
 
 
-def _arrays(mesh, selected_only):
+def vertices_and_edges(mesh):
+    """A mesh's vertex coordinates (n, 3) as float64 and its edges (m, 2), by foreach_get."""
     co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
     mesh.vertices.foreach_get("co", co)
     edges = np.empty(len(mesh.edges) * 2, dtype=np.int32)
     mesh.edges.foreach_get("vertices", edges)
-    edges = edges.reshape(-1, 2)
+    return co.reshape(-1, 3).astype(np.float64), edges.reshape(-1, 2)
+
+
+def _arrays(mesh, selected_only):
+    co, edges = vertices_and_edges(mesh)
     if selected_only:
         select = np.empty(len(mesh.edges), dtype=bool)
         mesh.edges.foreach_get("select", select)
@@ -68,7 +73,7 @@ def _arrays(mesh, selected_only):
         edges = edges[index]
     else:
         index = np.arange(len(edges), dtype=np.int64)
-    return co.reshape(-1, 3).astype(np.float64), edges, index
+    return co, edges, index
 
 
 def _mesh_batch(obj, depsgraph, edge_mode, evaluated, skipped):
