@@ -223,12 +223,7 @@ def proxy_polygons(cone: Cone, sides: int, height: float | None = None):
     top = cone.height if math.isfinite(cone.height) else height
     if top is None or not (math.isfinite(top) and top > cone.h_min):
         raise ValueError(f"an infinite cone's proxy needs a finite height > h_min, got {height!r}")
-    axis = cone.axis
-    helper = np.zeros(3)
-    helper[np.argmin(np.abs(axis))] = 1.0
-    u = np.cross(axis, helper)
-    u /= np.linalg.norm(u)
-    v = np.cross(axis, u)
+    u, v, axis = cone.frame
     phi = 2 * np.pi * np.arange(sides) / sides
     around = np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
 

@@ -195,6 +195,11 @@ class Cone:
         """The finite cone with its apex, the centre of its base disk and the base radius."""
         return cls.from_rings(base_centre, radius, apex, 0.0, capped=capped)
 
+    @property
+    def frame(self) -> np.ndarray:
+        """Rows u, v, axis: the orthonormal frame the solver works in (read-only)."""
+        return self._frame
+
     def __repr__(self) -> str:
         return (f"Cone(vertex={self.vertex.tolist()}, axis={self.axis.tolist()}, "
                 f"angle={self.angle!r}, height={self.height!r}, h_min={self.h_min!r}, "
