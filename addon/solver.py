@@ -285,6 +285,11 @@ def intersect(cone: Cone, origins, directions, t_min=-math.inf, t_max=math.inf) 
     Rows with a zero, NaN or infinite origin or direction, or a NaN or reversed range, come back
     as Kind.INVALID with count 0; they never raise and never disturb other rows.
     """
+    return _intersect(cone, origins, directions, t_min, t_max)
+
+
+def _intersect(cone, origins, directions, t_min, t_max, lean=True) -> Hits:
+    """intersect(); lean=False sends every row to the exact tiers (tests compare the two)."""
     if not isinstance(cone, Cone):
         raise ValueError(f"cone must be a Cone, got {type(cone).__name__}")
     p = _lines(origins, "origins")
@@ -304,19 +309,49 @@ def intersect(cone: Cone, origins, directions, t_min=-math.inf, t_max=math.inf) 
     count = np.zeros(n, dtype=np.int8)
     kind = np.zeros(n, dtype=np.int8)
     with np.errstate(all="ignore"):
+        if not lean:
+            for start in range(0, n, _CHUNK):
+                sl = slice(start, start + _CHUNK)
+                _solve(cone, p[sl], d[sl], lo[sl], hi[sl], t[sl], count[sl], kind[sl])
+            return Hits(t, count, kind, p, d)
+        # The rows the lean tier leaves are pooled across chunks, so that the exact tiers (some
+        # 150 numpy calls whatever the number of rows) run on full chunks too.
+        pending, n_pending = [], 0
+        work = _lean_workspace(min(n, _CHUNK))
         for start in range(0, n, _CHUNK):
             sl = slice(start, start + _CHUNK)
-            _solve(cone, p[sl], d[sl], lo[sl], hi[sl], t[sl], count[sl], kind[sl])
+            rest = _lean(cone, p[sl], d[sl], lo[sl], hi[sl], t[sl], count[sl], kind[sl], work)
+            if rest.size:
+                pending.append(rest + start)
+                n_pending += rest.size
+            if n_pending >= _CHUNK or (pending and start + _CHUNK >= n):
+                _solve_rows(cone, p, d, lo, hi, t, count, kind, np.concatenate(pending))
+                pending, n_pending = [], 0
     return Hits(t, count, kind, p, d)
 
 
-def _to_frame(cone: Cone, rows: np.ndarray) -> np.ndarray:
-    """Rows (n, 3) in the cone's frame, as contiguous rows (3, n).
+def _solve_rows(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, rows) -> None:
+    """The exact tiers for the given rows (at most two chunks' worth), gathered and put back."""
+    for start in range(0, rows.size, _CHUNK):
+        idx = rows[start:start + _CHUNK]
+        sub_t = np.empty((idx.size, 2))
+        sub_count = np.empty(idx.size, dtype=np.int8)
+        sub_kind = np.empty(idx.size, dtype=np.int8)
+        _solve(cone, p.take(idx, axis=0), d.take(idx, axis=0), t_lo.take(idx), t_hi.take(idx),
+               sub_t, sub_count, sub_kind)
+        out_t[idx] = sub_t
+        out_count[idx] = sub_count
+        out_kind[idx] = sub_kind
+
+
+def _to_frame(cone: Cone, rows: np.ndarray, out=None) -> np.ndarray:
+    """Rows (n, 3) in the cone's frame, as contiguous rows (3, n) (into out if given).
 
     Written out rather than a BLAS product, whose rounding depends on the batch size: a line gets
     the same answer alone or among millions. An axis-aligned cone (the usual case in an object's
     local space) only permutes and flips coordinates, which is exact and cheap."""
-    out = np.empty((3, len(rows)))
+    if out is None:
+        out = np.empty((3, len(rows)))
     if cone._perm is not None:
         for i in range(3):
             np.multiply(rows[:, cone._perm[i]], cone._signs[i], out=out[i])
@@ -333,6 +368,308 @@ def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out = a[0] * b[0]
     out += a[1] * b[1]
     out += a[2] * b[2]
+    return out
+
+
+# The lean tier. Nearly every line of a real batch is far from every threshold of the case table:
+# two clear roots, or a clear miss. For those the answer needs neither the error bounds of each
+# coefficient nor the case analysis, only some eighty numpy calls per chunk without a branch
+# (np.where on a mixed mask costs as much as ten additions, so the selections are min/max and NaN
+# arithmetic). A row is accepted only where a margin far above both tiers' rounding separates it
+# from every threshold it is tested against; the other rows go to the exact tiers.
+#
+# The direction is not normalised (tau is the caller's t), and the base is the extremum
+# tau* = -c1/c2 of F on the line, computed from the raw origin: there c1 vanishes up to the
+# rounding of the base point, which the exact tiers treat as an input error too, so the roots are
+# +-sqrt(-c0/c2). The bounds are homogeneous in lengths: with l = |q| (base point to vertex),
+# lam = |D| and size = l + 2 (|tau*| lam + |V|_1 + cone size), and kappa = 1 + k^2 bounding the
+# gradients of F, delta = -c0 c2 is off by less than tol kappa^2 lam^2 l size, and a root by
+# tol kappa (l + r lam)(size + r lam) / sqrt(delta), r the root's distance from the base; that
+# term also bounds the rounding of t = tau - tau* (sqrt(delta) <= kappa lam (l + r lam)), and
+# twice it times lam the error of the root's height.
+_LEAN_TOL = 2.0**12 * _EPS
+_LEAN_BIG = 1e300  # a finite stand-in for an infinite error, so that it can be multiplied by 0
+
+
+_LEAN_FLOATS = 24  # scratch rows of the lean tier (see _lean)
+_LEAN_MASKS = 6
+
+
+def _lean_workspace(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Scratch rows for the lean tier, made once per intersect() and reused by every chunk: with
+    dozens of arrays alive, a fresh 128 kB temporary costs numpy several times the arithmetic
+    written into it (about 3 MB whatever the number of lines)."""
+    return np.empty((_LEAN_FLOATS, n)), np.empty((_LEAN_MASKS, n), dtype=bool)
+
+
+def _lean(cone: Cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, work) -> np.ndarray:
+    """Solve the rows of a chunk that are clear of every threshold; return the others' indices.
+
+    Every intermediate lives in a row of the workspace; the comments name what each holds."""
+    n = len(p)
+    w, masks = work[0][:, :n], work[1][:, :n]
+    k2 = cone.slope * cone.slope
+    kappa = 1.0 + k2
+    tol = _LEAN_TOL
+    q, f, s = w[0:3], w[3:6], w[6:9]  # s: three scratch rows, or one (3, n) block
+    c2, nd, base, sq, half, ell, lam, size, e_t, e_h = w[9:19]
+    s1, s2, s3 = s
+    accept, two, miss, hit_lo, hit_hi, m = masks
+    _lean_frame(cone, p, cone.vertex, q)
+    _lean_frame(cone, d, None, f)
+    x, y, z = q
+    dx, dy, dz = f
+
+    np.multiply(dz, dz, out=s1)
+    np.multiply(dx, dx, out=s2)
+    np.multiply(dy, dy, out=s3)
+    s2 += s3  # rho_D^2
+    np.multiply(s1, k2, out=c2)
+    c2 -= s2
+    np.add(s2, s1, out=nd)  # |D|^2
+    np.multiply(dx, x, out=s1)  # -c1 = dx x + dy y - k^2 dz z
+    np.multiply(dy, y, out=s2)
+    s1 += s2
+    np.multiply(dz, z, out=s2)
+    s2 *= k2
+    s1 -= s2
+    np.divide(s1, c2, out=base)  # tau*: the base point is q + tau* D
+    np.multiply(f, base, out=s)
+    q += s
+
+    np.multiply(z, z, out=s1)
+    np.multiply(x, x, out=s2)
+    np.multiply(y, y, out=s3)
+    s2 += s3  # rho^2
+    np.multiply(s1, k2, out=s3)
+    s3 -= s2  # c0
+    np.add(s2, s1, out=ell)
+    np.sqrt(ell, out=ell)  # |q|
+    np.multiply(s3, c2, out=s1)
+    np.negative(s1, out=s1)  # delta (kept in s1 until the tests below)
+    np.sqrt(s1, out=sq)  # NaN where delta < 0: only rows accepted as misses use no root
+    np.abs(c2, out=s2)
+    np.divide(sq, s2, out=half)  # the roots are tau = +-half
+    np.multiply(nd, 1e-3 * kappa, out=s3)
+    np.greater(s2, s3, out=accept)  # not nearly parallel to a generator
+    np.greater(nd, 1e-200, out=m)  # squares of the direction neither under- nor overflow
+    accept &= m
+    np.less(nd, 1e200, out=m)
+    accept &= m
+    if t_lo.strides == (0,):
+        if not t_lo[0] < t_hi[0]:
+            accept[:] = False
+    else:
+        np.less(t_lo, t_hi, out=m)
+        accept &= m
+
+    np.sqrt(nd, out=lam)
+    np.abs(base, out=size)
+    size *= lam
+    size += cone._vertex_size + cone.h_min + (cone.height if math.isfinite(cone.height) else 0.0)
+    size *= 2.0
+    size += ell
+    np.multiply(nd, ell, out=s2)
+    s2 *= size
+    s2 *= tol * kappa * kappa  # error of delta
+    np.abs(s1, out=s3)
+    np.greater(s3, s2, out=m)
+    accept &= m
+    np.greater(s1, 0.0, out=two)
+    np.less(s1, 0.0, out=miss)
+    np.multiply(half, lam, out=s2)  # reach: how far the roots are from the base
+    np.add(ell, s2, out=e_t)
+    s2 += size
+    e_t *= s2
+    e_t /= sq
+    e_t *= tol * kappa  # error of a root, in t
+    np.multiply(e_t, lam, out=e_h)
+    e_h *= 2.0  # error of a root's height
+    dh = np.multiply(half, dz, out=s2)  # the roots' heights are z -+ dh
+
+    # (An infinite scalar end of the range holds no hit and needs no test.)
+    ends = [end for end in (t_lo, t_hi) if not (end.strides == (0,) and math.isinf(end[0]))]
+    if cone.capped and (math.isfinite(cone.height) or cone.h_min > 0.0):  # it has a cap
+        lo, hi, e_j = _lean_solid(cone, z, dz, dh, c2, half, e_t, e_h, lam, size, base, two,
+                                  hit_lo, hit_hi, m, w[19:24], s1, s3)
+        for end in ends:
+            _lean_clear(lo, hi, end, e_j, s1, s3, m)
+            two &= m
+    else:
+        # The roots are t = tau* -+ half.
+        adh = np.abs(dh, out=s3)
+        if cone.h_min:
+            z -= cone.h_min  # heights from h_min from here on
+        _lean_clear_pair(z, adh, 0.0, e_h, s1, m)
+        two &= m
+        np.greater(z, dh, out=hit_lo)
+        np.add(z, dh, out=s1)
+        np.greater(s1, 0.0, out=hit_hi)
+        if math.isfinite(cone.height):
+            top = cone.height - cone.h_min
+            _lean_clear_pair(z, adh, top, e_h, s1, m)
+            two &= m
+            np.add(dh, top, out=s1)
+            np.less(z, s1, out=m)
+            hit_lo &= m
+            np.subtract(top, dh, out=s1)
+            np.less(z, s1, out=m)
+            hit_hi &= m
+        for end in ends:
+            _lean_clear_pair(base, half, end, e_t, s1, m)
+            two &= m
+        lo = np.subtract(base, half, out=s2)
+        hi = np.add(base, half, out=s3)
+    for end in ends:
+        (np.greater if end is t_lo else np.less)(lo, end, out=m)
+        hit_lo &= m
+        (np.greater if end is t_lo else np.less)(hi, end, out=m)
+        hit_hi &= m
+    hit_lo &= two
+    hit_hi &= two
+    two |= miss
+    accept &= two
+
+    # t = (lo, hi), (lo, NaN), (hi, NaN) or (NaN, NaN): fmin skips a NaN.
+    nan_lo = _nan_unless(hit_lo, e_h)
+    lo += nan_lo
+    hi += _nan_unless(hit_hi, e_t)
+    np.fmin(lo, hi, out=out_t[:, 0])
+    hi += nan_lo
+    out_t[:, 1] = hi
+    np.add(hit_lo.view(np.int8), hit_hi.view(np.int8), out=out_count)
+    np.logical_or(hit_lo, hit_hi, out=out_kind.view(bool))  # 0: NONE, 1: CROSSING
+    np.logical_not(accept, out=accept)
+    return np.flatnonzero(accept)
+
+
+def _lean_frame(cone: Cone, rows, origin, out) -> None:
+    """Rows (n, 3) minus origin, in the cone's frame, into out (3, n).
+
+    A permutation frame only gathers columns; the signs of u and v are left out, as the lean tier
+    uses x and y only in x^2, y^2, x dx and y dy."""
+    if cone._perm is None:
+        _to_frame(cone, rows, out)
+        if origin is not None:
+            out -= cone._vertex_frame[:, None]
+        return
+    for i, j in enumerate(cone._perm):
+        out[i] = rows[:, j]
+    if origin is not None:
+        out -= origin[cone._perm][:, None]
+    if cone._signs[2] < 0.0:
+        np.negative(out[2], out=out[2])
+
+
+def _lean_clear(a, b, level, err, gap, other, out) -> None:
+    """out = whether both a and b are more than err from level (a scalar or an array).
+
+    An infinite a or b at the same infinite level (a half-line's end and an unbounded range) has
+    a NaN gap and counts as clear: it is never a hit. fmin keeps the other gap."""
+    np.subtract(a, level, out=gap)
+    np.abs(gap, out=gap)
+    np.subtract(b, level, out=other)
+    np.abs(other, out=other)
+    np.fmin(gap, other, out=gap)
+    np.less_equal(gap, err, out=out)
+    np.logical_not(out, out=out)
+
+
+def _lean_clear_pair(centre, radius, level, err, gap, out) -> None:
+    """out = whether both centre - radius and centre + radius (radius >= 0) are more than err
+    from level: the nearer one is ||centre - level| - radius| from it."""
+    if np.ndim(level) or level != 0.0:
+        np.subtract(centre, level, out=gap)
+        np.abs(gap, out=gap)
+    else:
+        np.abs(centre, out=gap)
+    gap -= radius
+    np.abs(gap, out=gap)
+    np.greater(gap, err, out=out)
+
+
+def _nan_unless(mask, out):
+    """0 where mask, NaN elsewhere, into out (np.where on a mixed mask is several times slower)."""
+    np.copyto(out, mask)
+    return np.divide(0.0, out, out=out)
+
+
+def _lean_solid(cone, z, dz, dh, c2, half, e_t, e_h, lam, size, base, two, solid, solid_hi, m,
+                rows, s1, s2):
+    """Capped cone with a cap: J = (solid nappe's interval) & slab. Returns its ends in t and
+    their error; sets solid (solid_hi) where the lower (upper) end is a hit before the line's
+    range is applied; clears two where a threshold is near.
+
+    Worked with the line flipped where dz < 0 (tau' = sign(dz) tau), so that the height rises
+    with tau': the nappe's interval is then [sign(c2) half, ...): the chord [-half, half] when
+    c2 < 0 (empty when its midpoint is below the vertex), the half-line [half, inf) when c2 > 0;
+    and the slab is [h_min - z, height - z] / |dz|."""
+    lo, hi, adz, sa, sb = rows
+    # Both roots must be clear of the cap heights (h_min = 0: of the vertex), whether or not
+    # they bound the interval: a root at the vertex makes a touch, not a miss.
+    np.abs(dh, out=s2)
+    for level in (cone.h_min, cone.height):
+        _lean_clear_pair(z, s2, level, e_h, s1, m)
+        two &= m
+    np.abs(dz, out=adz)
+    np.copysign(half, c2, out=lo)
+    # hi = -lo + (inf where c2 > 0; -inf below the vertex, no chord; else 0).
+    c2inf = np.multiply(c2, np.inf, out=s1)
+    np.maximum(z, c2inf, out=hi)
+    hi *= np.inf
+    np.minimum(hi, 0.0, out=hi)
+    np.maximum(c2inf, 0.0, out=s1)
+    hi += s1
+    hi -= lo
+    np.subtract(cone.h_min, z, out=sa)
+    sa /= adz
+    np.subtract(cone.height, z, out=sb)
+    sb /= adz
+    # Each end of J is a root (error e_t) or a cap crossing (error of (h - z) / |dz|); which
+    # one is clear from the height of the interval's end (infinite for a half-line).
+    e_lo = _lean_cap_error(sa, lo, cone.h_min, np.less, adz, z, lam, size, e_t, m, s1, dh)
+    e_hi = _lean_cap_error(sb, hi, cone.height, np.greater, adz, z, lam, size, e_t, m, s1, e_h)
+    np.maximum(lo, sa, out=lo)
+    np.minimum(hi, sb, out=hi)
+    e_lo += e_hi
+    width = np.subtract(hi, lo, out=s1)
+    np.abs(width, out=s2)
+    np.greater(s2, e_lo, out=m)
+    two &= m
+    np.greater(width, 0.0, out=solid)
+    # Back to the caller's t: t = sign(dz) tau' + tau*.
+    sdz = np.copysign(1.0, dz, out=s1)
+    lo *= sdz
+    lo += base
+    hi *= sdz
+    hi += base
+    np.minimum(lo, hi, out=sa)
+    np.maximum(lo, hi, out=sb)
+    # The infinite end of a half-line is no hit (a finite range end is tested by the caller).
+    np.copyto(solid_hi, solid)
+    np.isfinite(sa, out=m)
+    solid &= m
+    np.isfinite(sb, out=m)
+    solid_hi &= m
+    return sa, sb, e_lo
+
+
+def _lean_cap_error(s, end, level, beyond, adz, z, lam, size, e_t, m, scratch, out):
+    """Error of one end of J, into out: e_t for a root, that of the cap crossing s where the
+    root's height is beyond the cap's level."""
+    np.multiply(adz, end, out=scratch)
+    scratch += z
+    beyond(scratch, level, out=m)
+    np.copyto(scratch, m)
+    np.abs(s, out=out)
+    out *= lam
+    out += size
+    out *= _LEAN_TOL
+    out /= adz
+    np.minimum(out, _LEAN_BIG, out=out)
+    out -= e_t
+    out *= scratch
+    out += e_t
     return out
 
 

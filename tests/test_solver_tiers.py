@@ -1,0 +1,164 @@
+"""The solver's lean tier gives the exact tiers' answer wherever it answers.
+
+addon.solver.intersect solves the rows clear of every threshold in a lean tier and hands the others
+to the exact tiers (see the module's notes). Here both run on lines built to sit at every threshold
+of the case table and at distances from it between 0 and 1e-3: tangents, generators, lines through
+the vertex, rims, cap planes, range ends on a hit. Whatever the lean tier accepts must match the
+exact tiers in kind, count and t; and the sets must exercise it, i.e. it accepts most generic lines
+and rejects the exactly degenerate ones.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+
+import numpy as np
+import pytest
+
+from addon import solver
+from addon.solver import Cone, Kind
+
+OFFSETS = (0.0, 1e-15, -1e-15, 1e-12, -1e-12, 1e-9, -1e-9, 1e-6, -1e-6, 1e-3, -1e-3)
+
+CONES = {
+    "infinite": dict(angle=math.atan(0.5)),
+    "finite": dict(angle=math.atan(0.5), height=2.0),
+    "frustum": dict(angle=0.3, height=3.0, h_min=1.0),
+    "open frustum": dict(angle=0.3, height=3.0, h_min=1.0, capped=False),
+    "open finite": dict(angle=1.0, height=1.5, capped=False),
+    "infinite frustum": dict(angle=0.7, h_min=0.5),
+    "narrow": dict(angle=1e-3, height=50.0),
+    "wide": dict(angle=1.5, height=0.2),
+}
+PLACEMENTS = {
+    "local": (np.zeros(3), (0.0, 0.0, -1.0), 1.0),
+    "rotated": (np.array([0.3, -1.2, 2.0]), (0.36, -0.48, 0.8), 1.0),
+    "far": (np.array([4e5, -7e5, 2e5]), (-0.6, 0.0, 0.8), 1.0),
+    "small": (np.array([1e-3, 2e-3, 0.0]), (1.0, 2.0, 2.0), 1e-3),
+}
+
+
+def _cone(params, placement) -> Cone:
+    vertex, axis, scale = placement
+    p = dict(params)
+    for key in ("height", "h_min"):
+        if key in p:
+            p[key] *= scale
+    return Cone(vertex, axis, **p)
+
+
+def _threshold_lines(cone: Cone, rng, scale: float):
+    """Lines through points of the surface, rims, vertex and caps, along the directions that make
+    a threshold there (tangent, generator, cap plane) and random ones; each shifted off the
+    surface by OFFSETS (times the cone's size) and given ranges that start, end or contain the
+    point."""
+    u, v, a = cone.frame
+    k = cone.slope
+    top = cone.height if math.isfinite(cone.height) else 2.0 * scale + cone.h_min
+    heights = [0.0, cone.h_min, top, 0.5 * (cone.h_min + top), 1e-6 * top]
+    caps = [h for h in (cone.h_min, cone.height) if 0.0 < h < math.inf]
+    origins, directions, lo, hi = [], [], [], []
+    # Points of the lateral surface (fraction 1 of the radius), and inside the cap disks.
+    for h, fraction in [(h, 1.0) for h in heights] + [(h, 0.5) for h in caps]:
+        for phi in rng.uniform(0.0, 2.0 * math.pi, 3):
+            radial = math.cos(phi) * u + math.sin(phi) * v
+            point = cone.vertex + h * (a + fraction * k * radial)
+            normal = radial - k * a
+            normal /= np.linalg.norm(normal)
+            generator = (a + k * radial) / math.sqrt(1.0 + k * k)
+            tangent = -math.sin(phi) * u + math.cos(phi) * v
+            flat = rng.normal(size=3)
+            flat -= (flat @ a) * a
+            dirs = [generator, tangent, tangent + 0.7 * generator, flat, rng.normal(size=3),
+                    radial, a]
+            for direction in dirs:
+                direction = direction / np.linalg.norm(direction) * 10.0 ** rng.uniform(-3, 3)
+                for offset in OFFSETS:
+                    for shift_along in (normal, a):
+                        at = point + offset * scale * (1.0 + h) * shift_along
+                        t0 = rng.uniform(-2.0, 2.0)
+                        origin = at - t0 * direction
+                        for t_range in ((-math.inf, math.inf), (0.0, math.inf), (t0, t0 + 3.0),
+                                        (t0 - 1.0, t0), (t0 - 1e-12, math.inf)):
+                            origins.append(origin)
+                            directions.append(direction)
+                            lo.append(t_range[0])
+                            hi.append(t_range[1])
+    return np.array(origins), np.array(directions), np.array(lo), np.array(hi)
+
+
+def _assert_tiers_agree(cone, origins, directions, lo, hi):
+    both = solver._intersect(cone, origins, directions, lo, hi)
+    exact = solver._intersect(cone, origins, directions, lo, hi, lean=False)
+    bad = np.flatnonzero((both.kind != exact.kind) | (both.count != exact.count))
+    assert bad.size == 0, (
+        f"{bad.size} rows differ; first: {cone!r}, origin={origins[bad[0]].tolist()}, "
+        f"direction={directions[bad[0]].tolist()}, t in [{lo[bad[0]]}, {hi[bad[0]]}]: "
+        f"{Kind(both.kind[bad[0]]).name} {both.t[bad[0]]} vs "
+        f"{Kind(exact.kind[bad[0]]).name} {exact.t[bad[0]]}")
+    assert (np.isnan(both.t) == np.isnan(exact.t)).all()
+    # Both are within their error bounds of the truth; for rows clear of every threshold those
+    # are far below this (the scale is the one the oracle comparison uses).
+    scale = ((np.linalg.norm(origins - cone.vertex, axis=1) + cone.h_min
+              + (cone.height if math.isfinite(cone.height) else 0.0))
+             / np.linalg.norm(directions, axis=1))[:, None]
+    finite = np.isfinite(exact.t)
+    diff = np.abs(both.t[finite] - exact.t[finite])
+    assert (both.t[~finite & ~np.isnan(exact.t)] == exact.t[~finite & ~np.isnan(exact.t)]).all()
+    limit = 1e-9 * (np.abs(exact.t) + scale)[finite]
+    worst = np.argmax(diff / limit) if diff.size else 0
+    assert (diff <= limit).all(), f"t differs by {diff[worst]} (limit {limit[worst]})"
+
+
+def _lean_accepts(cone, origins, directions, lo, hi) -> np.ndarray:
+    """Which rows the lean tier answers by itself."""
+    n = len(origins)
+    out = np.empty((n, 2)), np.empty(n, dtype=np.int8), np.empty(n, dtype=np.int8)
+    with np.errstate(all="ignore"):
+        rest = solver._lean(cone, origins, directions, lo, hi, *out, solver._lean_workspace(n))
+    accepted = np.ones(n, dtype=bool)
+    accepted[rest] = False
+    return accepted
+
+
+@pytest.mark.parametrize("placement", PLACEMENTS)
+@pytest.mark.parametrize("name", CONES)
+def test_the_lean_tier_agrees_with_the_exact_tiers_at_every_threshold(name, placement):
+    cone = _cone(CONES[name], PLACEMENTS[placement])
+    rng = np.random.default_rng(zlib.crc32(f"{name} {placement}".encode()))
+    origins, directions, lo, hi = _threshold_lines(cone, rng, PLACEMENTS[placement][2])
+    _assert_tiers_agree(cone, origins, directions, lo, hi)
+    # The set reaches into the lean tier on both sides of its margins.
+    accepted = _lean_accepts(cone, origins, directions, lo, hi)
+    assert 0.05 < accepted.mean() < 0.95, accepted.mean()
+
+
+@pytest.mark.parametrize("name", CONES)
+def test_the_lean_tier_answers_nearly_every_generic_line(name):
+    cone = _cone(CONES[name], PLACEMENTS["rotated"])
+    rng = np.random.default_rng(7)
+    n = 20_000
+    size = 2.0 + cone.h_min + (cone.height if math.isfinite(cone.height) else 2.0)
+    centre = cone.vertex + cone.axis * 0.5 * size
+    origins = centre + rng.normal(size=(n, 3)) * 2.0 * size
+    directions = centre + rng.normal(size=(n, 3)) * 0.5 * size - origins
+    lo, hi = np.zeros(n), np.full(n, np.inf)
+    _assert_tiers_agree(cone, origins, directions, lo, hi)
+    accepted = _lean_accepts(cone, origins, directions, lo, hi)
+    # Narrow and wide cones put most crossings near a threshold at this scale (k^2 or 1/k^2).
+    assert accepted.mean() > (0.5 if name in ("narrow", "wide") else 0.99), accepted.mean()
+
+
+def test_rows_left_to_the_exact_tiers_are_pooled_across_chunks(monkeypatch):
+    # Rejected rows of many chunks, solved together, land on their own rows.
+    monkeypatch.setattr(solver, "_CHUNK", 64)
+    cone = _cone(CONES["frustum"], PLACEMENTS["rotated"])
+    rng = np.random.default_rng(3)
+    origins, directions, lo, hi = _threshold_lines(cone, rng, 1.0)
+    _assert_tiers_agree(cone, origins, directions, lo, hi)
+    batch = solver.intersect(cone, origins, directions, lo, hi)
+    for j in range(0, len(origins), 97):
+        one = solver._intersect(cone, origins[j], directions[j], lo[j], hi[j], lean=False)
+        assert batch.kind[j] == one.kind[0] and batch.count[j] == one.count[0]
+        np.testing.assert_allclose(batch.t[j], one.t[0], rtol=1e-9, atol=1e-12)
