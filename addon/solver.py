@@ -621,14 +621,17 @@ def _lean_solid(cone, z, dz, dh, c2, half, e_t, e_h, lam, size, base, two, solid
     np.maximum(c2inf, 0.0, out=s1)
     hi += s1
     hi -= lo
+    inv = np.divide(1.0, adz, out=adz)  # 1 / |dz| (inf where the line is level)
     np.subtract(cone.h_min, z, out=sa)
-    sa /= adz
+    sa *= inv
     np.subtract(cone.height, z, out=sb)
-    sb /= adz
-    # Each end of J is a root (error e_t) or a cap crossing (error of (h - z) / |dz|); which
-    # one is clear from the height of the interval's end (infinite for a half-line).
-    e_lo = _lean_cap_error(sa, lo, cone.h_min, np.less, adz, z, lam, size, e_t, m, s1, dh)
-    e_hi = _lean_cap_error(sb, hi, cone.height, np.greater, adz, z, lam, size, e_t, m, s1, e_h)
+    sb *= inv
+    # Each end of J is a root (error e_t) or a cap crossing (error of (h - z) / |dz|), where
+    # the crossing is beyond the root; e_lo goes to dh's row, e_hi to e_h's, both used up.
+    np.multiply(lam, _LEAN_TOL, out=s2)
+    size *= _LEAN_TOL  # (its last use)
+    e_lo = _lean_cap_error(sa, lo, np.greater, inv, s2, size, e_t, m, s1, dh)
+    e_hi = _lean_cap_error(sb, hi, np.less, inv, s2, size, e_t, m, s1, e_h)
     np.maximum(lo, sa, out=lo)
     np.minimum(hi, sb, out=hi)
     e_lo += e_hi
@@ -654,20 +657,16 @@ def _lean_solid(cone, z, dz, dh, c2, half, e_t, e_h, lam, size, base, two, solid
     return sa, sb, e_lo
 
 
-def _lean_cap_error(s, end, level, beyond, adz, z, lam, size, e_t, m, scratch, out):
-    """Error of one end of J, into out: e_t for a root, that of the cap crossing s where the
-    root's height is beyond the cap's level."""
-    np.multiply(adz, end, out=scratch)
-    scratch += z
-    beyond(scratch, level, out=m)
-    np.copyto(scratch, m)
+def _lean_cap_error(s, end, beyond, inv_adz, lam_tol, size_tol, e_t, m, scratch, out):
+    """Error of one end of J, into out: e_t, plus that of the cap crossing s where s is beyond
+    the root's end of the interval (tol (|s| lam + size) / |dz|, finite)."""
+    beyond(s, end, out=m)
     np.abs(s, out=out)
-    out *= lam
-    out += size
-    out *= _LEAN_TOL
-    out /= adz
+    out *= lam_tol
+    out += size_tol
+    out *= inv_adz
     np.minimum(out, _LEAN_BIG, out=out)
-    out -= e_t
+    np.copyto(scratch, m)
     out *= scratch
     out += e_t
     return out

@@ -70,8 +70,9 @@ def _threshold_lines(cone: Cone, rng, scale: float):
             tangent = -math.sin(phi) * u + math.cos(phi) * v
             flat = rng.normal(size=3)
             flat -= (flat @ a) * a
-            dirs = [generator, tangent, tangent + 0.7 * generator, flat, rng.normal(size=3),
-                    radial, a]
+            # Nearly level lines cross a cap plane ill-conditioned (~ulps / dz).
+            dirs = [generator, tangent, tangent + 0.7 * generator, flat, flat + 1e-9 * a,
+                    flat - 1e-6 * a, rng.normal(size=3), radial, a]
             for direction in dirs:
                 direction = direction / np.linalg.norm(direction) * 10.0 ** rng.uniform(-3, 3)
                 for offset in OFFSETS:
@@ -99,14 +100,20 @@ def _assert_tiers_agree(cone, origins, directions, lo, hi):
         f"{Kind(exact.kind[bad[0]]).name} {exact.t[bad[0]]}")
     assert (np.isnan(both.t) == np.isnan(exact.t)).all()
     # Both are within their error bounds of the truth; for rows clear of every threshold those
-    # are far below this (the scale is the one the oracle comparison uses).
+    # are far below 1e-9 (the scale is the one the oracle comparison uses).
     scale = ((np.linalg.norm(origins - cone.vertex, axis=1) + cone.h_min
               + (cone.height if math.isfinite(cone.height) else 0.0))
              / np.linalg.norm(directions, axis=1))[:, None]
     finite = np.isfinite(exact.t)
     diff = np.abs(both.t[finite] - exact.t[finite])
     assert (both.t[~finite & ~np.isnan(exact.t)] == exact.t[~finite & ~np.isnan(exact.t)]).all()
-    limit = 1e-9 * (np.abs(exact.t) + scale)[finite]
+    # A cap plane crossed at a grazing angle theta is located to within ulps of the heights over
+    # sin(theta): that much two correct answers may differ by.
+    length = np.linalg.norm(directions, axis=1)
+    with np.errstate(divide="ignore"):  # level lines: no limit from this term
+        graze = (64 * np.finfo(float).eps * (scale[:, 0] + np.abs(cone.vertex).sum() / length)
+                 / (np.abs(directions @ cone.axis) / length))[:, None]
+    limit = (1e-9 * (np.abs(exact.t) + scale) + graze)[finite]
     worst = np.argmax(diff / limit) if diff.size else 0
     assert (diff <= limit).all(), f"t differs by {diff[worst]} (limit {limit[worst]})"
 
@@ -151,14 +158,19 @@ def test_the_lean_tier_answers_nearly_every_generic_line(name):
 
 
 def test_rows_left_to_the_exact_tiers_are_pooled_across_chunks(monkeypatch):
-    # Rejected rows of many chunks, solved together, land on their own rows.
+    # The rows the lean tier leaves in many chunks are solved together and land on their own
+    # rows: each line gets the very answer it gets alone (each tier is a function of the row).
     monkeypatch.setattr(solver, "_CHUNK", 64)
     cone = _cone(CONES["frustum"], PLACEMENTS["rotated"])
     rng = np.random.default_rng(3)
     origins, directions, lo, hi = _threshold_lines(cone, rng, 1.0)
     _assert_tiers_agree(cone, origins, directions, lo, hi)
     batch = solver.intersect(cone, origins, directions, lo, hi)
-    for j in range(0, len(origins), 97):
-        one = solver._intersect(cone, origins[j], directions[j], lo[j], hi[j], lean=False)
-        assert batch.kind[j] == one.kind[0] and batch.count[j] == one.count[0]
-        np.testing.assert_allclose(batch.t[j], one.t[0], rtol=1e-9, atol=1e-12)
+    left = 0
+    for j in range(0, len(origins), 7):
+        one = solver.intersect(cone, origins[j], directions[j], lo[j], hi[j])
+        assert (batch.kind[j], batch.count[j]) == (one.kind[0], one.count[0])
+        np.testing.assert_array_equal(batch.t[j], one.t[0])
+        left += not _lean_accepts(cone, origins[j:j + 1], directions[j:j + 1], lo[j:j + 1],
+                                  hi[j:j + 1])[0]
+    assert left > 100  # many of them went to the exact tiers
