@@ -337,8 +337,8 @@ def _solve_rows(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, rows) -> Non
         sub_t = np.empty((idx.size, 2))
         sub_count = np.empty(idx.size, dtype=np.int8)
         sub_kind = np.empty(idx.size, dtype=np.int8)
-        _solve(cone, p.take(idx, axis=0), d.take(idx, axis=0), t_lo.take(idx), t_hi.take(idx),
-               sub_t, sub_count, sub_kind)
+        # (Indexing, not take(): take() copies a broadcast scalar range to full length first.)
+        _solve(cone, p[idx], d[idx], t_lo[idx], t_hi[idx], sub_t, sub_count, sub_kind)
         out_t[idx] = sub_t
         out_count[idx] = sub_count
         out_kind[idx] = sub_kind

@@ -370,13 +370,18 @@ def run_memory(sizes: Sizes) -> list[str]:
              f"{'workspace':>9}  (limit {mib(WORKSPACE_LIMIT)})"]
     for n in sizes.memory_lines:
         origins, directions = make_rays(n, seed=3)
-        for label, cone in (("infinite", INFINITE), ("capped frustum", CAPPED_FRUSTUM)):
-            peak, outputs = traced_peak(cone, origins, directions)
+        # Lines through the apex are all left to the exact tiers: the pool they wait in is
+        # bounded too.
+        to_apex = np.subtract(APEX, origins)
+        for label, cone, dirs in (("infinite", INFINITE, directions),
+                                  ("capped frustum", CAPPED_FRUSTUM, directions),
+                                  ("through the apex", CAPPED_CONE, to_apex)):
+            peak, outputs = traced_peak(cone, origins, dirs)
             work = peak - outputs
             verdict = "ok" if work <= WORKSPACE_LIMIT else "EXCEEDS"
             lines.append(f"{f'{n:,} lines, {label}':<36}  {mib(peak):>9}  {mib(outputs):>9}  "
                          f"{mib(work):>9}  {verdict}")
-        del origins, directions
+        del origins, directions, to_apex
     return lines
 
 

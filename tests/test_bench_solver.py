@@ -1,5 +1,7 @@
 """The solver benchmark (tests/bench_solver.py) runs end to end; its numbers are not judged here."""
 
+import numpy as np
+
 from tests import bench_solver
 
 
@@ -16,3 +18,17 @@ def test_quick_bench_prints_every_row_and_the_memory_table(capsys):
     for n in bench_solver.QUICK.memory_lines:
         assert f"{n:,} lines, infinite" in out
         assert f"{n:,} lines, capped frustum" in out
+        assert f"{n:,} lines, through the apex" in out
+
+
+def test_the_workspace_of_intersect_does_not_grow_with_the_number_of_lines():
+    # Generic rays (the lean tier) and rays through the apex (all left to the exact tiers).
+    for cone, to_apex in ((bench_solver.INFINITE, False), (bench_solver.CAPPED_CONE, True)):
+        work = []
+        for n in (40_000, 400_000):
+            origins, directions = bench_solver.make_rays(n, seed=5)
+            if to_apex:
+                directions = np.subtract(bench_solver.APEX, origins)
+            peak, outputs = bench_solver.traced_peak(cone, origins, directions)
+            work.append(peak - outputs)
+        assert work[1] <= work[0] + 2**20, (cone, to_apex, work)
