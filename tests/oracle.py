@@ -116,7 +116,7 @@ def solve(vertex, axis, angle, height, h_min, capped, origin, direction, t_min, 
         return _norm([qp[i] + tau * Dp[i] for i in range(3)])
 
     def tau_close(x, y):
-        near.close(x, y, t_size, lam / nd)
+        near.close(x, y, t_size, lam / nd + spreads.get(x, 0) + spreads.get(y, 0))
 
     spreads = {}  # root -> how far 1e4 ulps of input error can move it (its conditioning)
 
@@ -145,18 +145,24 @@ def solve(vertex, axis, angle, height, h_min, capped, origin, direction, t_min, 
             sq = mp.sqrt(disc)
             roots.extend([(lateral((-c1 - sq) / c2, 2 * sq), False),
                           (lateral((-c1 + sq) / c2, 2 * sq), False)])
+    # A decision about a root also moves with the root itself: its spread, times how fast the
+    # quantity changes along the line.
+    def moved(tau, rate):
+        return spreads.get(tau, 0) * rate
+
     upper = []
     for tau, dbl in roots:
         ht = h(tau)
-        near.zero(ht, size, lam)  # which nappe a root near the vertex is on
+        near.zero(ht, size, lam + moved(tau, abs(g1)))  # which nappe a root near the vertex is on
         if ht >= 0 or abs(ht) <= _ZERO * size:
             upper.append((tau, dbl))
 
     def in_heights(tau):
         ht = h(tau)
-        near.close(ht, hm, size, lam)
+        slack = lam + moved(tau, abs(g1))
+        near.close(ht, hm, size, slack)
         if mp.inf != H:
-            near.close(ht, H, size, lam)
+            near.close(ht, H, size, slack)
         return hm - _ZERO * size <= ht <= H + _ZERO * size
 
     tau_lo, tau_hi = (lo_t - s) * 1, (hi_t - s) * 1
@@ -208,7 +214,7 @@ def solve(vertex, axis, angle, height, h_min, capped, origin, direction, t_min, 
         tau = (hc - g0) / g1
         conditioned(tau, (lam + abs(tau) * mu) / abs(g1))
         r = rho(tau)
-        near.close(r, k * hc, size, lam)
+        near.close(r, k * hc, size, lam + moved(tau, nd))
         if r <= k * hc:
             cands.append(tau)
     if chord is not None and len(chord) == 2 and chord[0] != chord[1]:
