@@ -305,9 +305,10 @@ def _intersect(cone, origins, directions, t_min, t_max, lean=True) -> Hits:
     lo = _range(t_min, n, "t_min")
     hi = _range(t_max, n, "t_max")
 
-    t = np.full((n, 2), np.nan)
-    count = np.zeros(n, dtype=np.int8)
-    kind = np.zeros(n, dtype=np.int8)
+    # Every row is written by one of the tiers: no need to fill these first.
+    t = np.empty((n, 2))
+    count = np.empty(n, dtype=np.int8)
+    kind = np.empty(n, dtype=np.int8)
     with np.errstate(all="ignore"):
         if not lean:
             for start in range(0, n, _CHUNK):
