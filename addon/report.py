@@ -13,6 +13,7 @@ merged report (read back from JSON) simply has no notes or times.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -139,13 +140,28 @@ class Table:
                     f"{deviation:>17}  {grazing:>7}  {_printable(status)}\n")
 
     def _write(self, text: str) -> None:
+        if self.stream is None:
+            return
         try:
-            self.stream.write(text)
-        except UnicodeEncodeError:
-            # A stream that cannot take every character (PYTHONIOENCODING=ascii, a C locale).
-            encoding = getattr(self.stream, "encoding", None) or "ascii"
-            self.stream.write(text.encode(encoding, "backslashreplace").decode(encoding))
-        self.stream.flush()
+            try:
+                self.stream.write(text)
+            except UnicodeEncodeError:
+                # A stream that cannot take every character (PYTHONIOENCODING=ascii, a C locale).
+                encoding = getattr(self.stream, "encoding", None) or "ascii"
+                self.stream.write(text.encode(encoding, "backslashreplace").decode(encoding))
+            self.stream.flush()
+        except BrokenPipeError:
+            self._reader_gone()
+
+    def _reader_gone(self) -> None:
+        """The reader closed the pipe (`... | head`): print no more, but check on and write the
+        reports. The stream's descriptor then leads to os.devnull, so that the interpreter's
+        last flush of what is still buffered does not fail either."""
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self.stream.fileno())
+            os.close(devnull)
+        self.stream = None
 
     def row(self, row: dict) -> None:
         self._line((row["path"], _number(row["cones"]), _number(row["lines"]),

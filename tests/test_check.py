@@ -574,6 +574,26 @@ def test_the_reports_are_written_even_when_printing_fails(tmp_path, monkeypatch)
     ET.parse(tmp_path / "r.xml")
 
 
+def test_a_reader_that_stops_early_costs_neither_the_check_nor_the_reports(cli, files, tmp_path):
+    # `... | head -1`: the table's header is read, then the pipe is closed; every row is
+    # printed after that (the first one needs a checker process), into a closed pipe.
+    folder, _ = files
+    paths = [folder / name for name in ("good.blend", "empty.blend", "failing.blend")]
+    process = subprocess.Popen([*cli.check, *map(str, paths), "--json", str(tmp_path / "r.json")],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    line = process.stdout.readline()
+    while line and not line.startswith("file "):  # a Blender binary's banner comes first
+        line = process.stdout.readline()
+    process.stdout.close()
+    stderr = process.communicate(timeout=TIMEOUT)[1]
+    assert line.startswith("file ")
+    assert "Traceback" not in stderr and "BrokenPipe" not in stderr, stderr
+    report = _report(tmp_path / "r.json")
+    assert report["summary"] == {"files": 3, "passed": 2, "failed": 1, "errors": 0}
+    assert process.returncode == 1, stderr  # the failing file's exit code, not a crash's
+
+
 def test_checker_processes_start_when_the_package_has_another_name(cli, files, tmp_path):
     """Installed as vendor.cone_hits on an import path set up at run time, not as addon."""
     if cli.name != "python":
