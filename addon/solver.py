@@ -54,9 +54,18 @@ rim grazed) or lies on the surface (SEGMENT: a generator, or a chord across a ca
 range then clips J; an end made by the clipping alone is not a hit. Open cones (capped=False) are
 the lateral surface only: the hits are the roots whose height is in range.
 
-Lines are solved in chunks of rows, in two stages: the coefficients and their error bounds for
-every line, which settle the certain misses (case 1, or outside a finite cone's bounding
-sphere); then the case table and the hits for the remaining lines, compacted.
+Tiers
+-----
+Lines are solved in chunks of rows. A lean tier (_lean) answers every row that is clear of all
+the thresholds above: two roots or none, no root near the vertex, a rim, a cap plane or an end
+of the range, each by a margin far above the rounding of either tier. That is nearly every row
+of a real batch, in some ninety branch-free numpy calls per chunk. The rows it leaves (and any
+with unusual input) are pooled across chunks and go to the exact tiers: the coefficients and
+their error bounds for every line, which settle the certain misses (case 1, or outside a
+finite cone's bounding sphere), then the case table and the hits for the remaining lines,
+compacted. Each tier is a function of the row alone, so a line gets the same answer alone or
+among millions; tests/test_solver_tiers.py holds the lean tier to the exact tiers' answers on
+lines built at every threshold.
 """
 
 from __future__ import annotations
@@ -374,7 +383,7 @@ def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 # The lean tier. Nearly every line of a real batch is far from every threshold of the case table:
 # two clear roots, or a clear miss. For those the answer needs neither the error bounds of each
-# coefficient nor the case analysis, only some eighty numpy calls per chunk without a branch
+# coefficient nor the case analysis, only some ninety numpy calls per chunk without a branch
 # (np.where on a mixed mask costs as much as ten additions, so the selections are min/max and NaN
 # arithmetic). A row is accepted only where a margin far above both tiers' rounding separates it
 # from every threshold it is tested against; the other rows go to the exact tiers.
@@ -386,7 +395,7 @@ def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # lam = |D| and size = l + 2 (|tau*| lam + |V|_1 + cone size), and kappa = 1 + k^2 bounding the
 # gradients of F, delta = -c0 c2 is off by less than tol kappa^2 lam^2 l size, and a root by
 # tol kappa (l + r lam)(size + r lam) / sqrt(delta), r the root's distance from the base; that
-# term also bounds the rounding of t = tau - tau* (sqrt(delta) <= kappa lam (l + r lam)), and
+# term also bounds the rounding of t = tau* + tau (sqrt(delta) <= kappa lam (l + r lam)), and
 # twice it times lam the error of the root's height.
 _LEAN_TOL = 2.0**12 * _EPS
 _LEAN_BIG = 1e300  # a finite stand-in for an infinite error, so that it can be multiplied by 0
