@@ -474,27 +474,27 @@ def _lean(cone: Cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, work) -> np.
         accept &= m
 
     np.sqrt(nd, out=lam)
+    # size here is l + |tau*| lam + |V|_1 + cone size, at least half the size of the notes
+    # above: the constants below make up for it.
     np.abs(base, out=size)
     size *= lam
     size += cone._vertex_size + cone.h_min + (cone.height if math.isfinite(cone.height) else 0.0)
-    size *= 2.0
     size += ell
     np.multiply(nd, ell, out=s2)
     s2 *= size
-    s2 *= tol * kappa * kappa  # error of delta
-    np.abs(s1, out=s3)
-    np.greater(s3, s2, out=m)
-    accept &= m
-    np.greater(s1, 0.0, out=two)
-    np.less(s1, 0.0, out=miss)
+    s2 *= 2.0 * tol * kappa * kappa  # error of delta
+    np.greater(s1, s2, out=two)
+    np.negative(s2, out=s2)
+    np.less(s1, s2, out=miss)
     np.multiply(half, lam, out=s2)  # reach: how far the roots are from the base
     np.add(ell, s2, out=e_t)
     s2 += size
+    # Error of a root in t: size + reach is at least half the sum of the notes, and twice that
+    # again, so that lam times it is the error of the root's height.
     e_t *= s2
     e_t /= sq
-    e_t *= tol * kappa  # error of a root, in t
+    e_t *= 4.0 * tol * kappa
     np.multiply(e_t, lam, out=e_h)
-    e_h *= 2.0  # error of a root's height
     dh = np.multiply(half, dz, out=s2)  # the roots' heights are z -+ dh
 
     # (An infinite scalar end of the range holds no hit and needs no test.)
@@ -639,7 +639,7 @@ def _lean_solid(cone, z, dz, dh, c2, half, e_t, e_h, lam, size, base, two, solid
     # Each end of J is a root (error e_t) or a cap crossing (error of (h - z) / |dz|), where
     # the crossing is beyond the root; e_lo goes to dh's row, e_hi to e_h's, both used up.
     np.multiply(lam, _LEAN_TOL, out=s2)
-    size *= _LEAN_TOL  # (its last use)
+    size *= 2.0 * _LEAN_TOL  # (its last use; twice the half size)
     e_lo = _lean_cap_error(sa, lo, np.greater, inv, s2, size, e_t, m, s1, dh)
     e_hi = _lean_cap_error(sb, hi, np.less, inv, s2, size, e_t, m, s1, e_h)
     np.maximum(lo, sa, out=lo)

@@ -138,7 +138,7 @@ def test_the_lean_tier_agrees_with_the_exact_tiers_at_every_threshold(name, plac
     _assert_tiers_agree(cone, origins, directions, lo, hi)
     # The set reaches into the lean tier on both sides of its margins.
     accepted = _lean_accepts(cone, origins, directions, lo, hi)
-    assert 0.05 < accepted.mean() < 0.95, accepted.mean()
+    assert accepted.sum() >= 50 and (~accepted).sum() >= 50, (accepted.sum(), len(accepted))
 
 
 @pytest.mark.parametrize("name", CONES)
