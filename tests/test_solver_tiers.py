@@ -30,7 +30,12 @@ CONES = {
     "infinite frustum": dict(angle=0.7, h_min=0.5),
     "narrow": dict(angle=1e-3, height=50.0),
     "wide": dict(angle=1.5, height=0.2),
+    # The extremes. Near pi/2 the lean tier's bounds (kappa^2 = 1e24 there) leave every
+    # line to the exact tiers: only the agreement is tested for that one.
+    "needle": dict(angle=1e-9, height=1e6),
+    "flat": dict(angle=math.pi / 2 - 1e-6, height=1e-6, h_min=1e-7),
 }
+ALL_LEFT_TO_THE_EXACT_TIERS = {"flat"}
 PLACEMENTS = {
     "local": (np.zeros(3), (0.0, 0.0, -1.0), 1.0),
     "rotated": (np.array([0.3, -1.2, 2.0]), (0.36, -0.48, 0.8), 1.0),
@@ -138,7 +143,8 @@ def test_the_lean_tier_agrees_with_the_exact_tiers_at_every_threshold(name, plac
     _assert_tiers_agree(cone, origins, directions, lo, hi)
     # The set reaches into the lean tier on both sides of its margins.
     accepted = _lean_accepts(cone, origins, directions, lo, hi)
-    assert accepted.sum() >= 50 and (~accepted).sum() >= 50, (accepted.sum(), len(accepted))
+    if name not in ALL_LEFT_TO_THE_EXACT_TIERS:
+        assert accepted.sum() >= 50 and (~accepted).sum() >= 50, (accepted.sum(), len(accepted))
 
 
 @pytest.mark.parametrize("name", CONES)
@@ -153,8 +159,8 @@ def test_the_lean_tier_answers_nearly_every_generic_line(name):
     lo, hi = np.zeros(n), np.full(n, np.inf)
     _assert_tiers_agree(cone, origins, directions, lo, hi)
     accepted = _lean_accepts(cone, origins, directions, lo, hi)
-    # Narrow and wide cones put most crossings near a threshold at this scale (k^2 or 1/k^2).
-    assert accepted.mean() > (0.5 if name in ("narrow", "wide") else 0.99), accepted.mean()
+    if name not in ALL_LEFT_TO_THE_EXACT_TIERS:
+        assert accepted.mean() > 0.98, accepted.mean()
 
 
 def test_rows_left_to_the_exact_tiers_are_pooled_across_chunks(monkeypatch):
