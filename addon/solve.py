@@ -6,6 +6,7 @@ parents, and the parameter t of each line is unchanged by the affine map. So the
 evaluated on the original world-space lines at the local t (no round trip through the inverse).
 """
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -130,6 +131,20 @@ def _hash(cone, cells):
 FINEST_CELL = 2.0**-40
 # Candidate pairs are gathered at most this many at a time (bounded memory).
 CHUNK = 1 << 22
+# A cloud is dense when the hits of its cells of size distance make more than this many pairs
+# per hit: comparing all of them would be quadratic (_clique_pairs instead).
+_SPARSE = 32
+# Cells of this times the distance are cliques: their diagonal is distance / 1.001, a margin far
+# above the rounding of cell coordinates (at most 2**40 cells across, ulps of 1e-4 cell).
+_CLIQUE = 1.0 / (math.sqrt(3.0) * 1.001)
+# The other cells of such a grid that can hold a hit closer than distance to one in cell 0 are
+# those up to two away on each axis; one of each pair of opposite offsets is enough.
+_FORWARD = np.array([o for o in itertools.product(range(-2, 3), repeat=3) if o > (0, 0, 0)])
+# Hits of each cell compared first with those of its neighbours (all of a small cell).
+_SAMPLE = 4
+# Two cliques with more hit pairs than this are searched for one close pair, _BLOCK at a time.
+_DENSE = 4096
+_BLOCK = 1 << 16
 
 
 def _star(table):
@@ -153,15 +168,25 @@ def _cells(points, distance):
 def _close_pairs(table, distance):
     """(i, j): hits of the same cone closer than distance, enough of them to chain every group.
 
-    Hits closer than distance are found in a grid of cells of that size (relative to the
-    lowest corner, at least FINEST_CELL of the extent). When the whole bounding box is shorter
-    than distance, every hit of a cone is close to every other: one pair per hit instead of all.
-    """
+    When the whole bounding box is shorter than distance, every hit of a cone is close to every
+    other: one pair per hit instead of all. A sparse cloud compares the hits of neighbouring
+    cells of size distance; a dense one (where that would be most of all pairs) goes through
+    cells that are cliques (_clique_pairs)."""
     lo = table.points.min(axis=0)
     span = table.points.max(axis=0) - lo
     if distance > float(np.linalg.norm(span)):
         return _star(table)
     cells = _cells(table.points, distance)
+    _, sizes = np.unique(np.column_stack([table.cone, cells]), axis=0, return_counts=True)
+    cell = distance * _CLIQUE
+    if (sizes.astype(float) ** 2).sum() > _SPARSE * len(table) and \
+            cell >= float(span.max()) * FINEST_CELL:
+        return _clique_pairs(table, distance, cell, lo)
+    return _neighbour_pairs(table, distance, cells)
+
+
+def _neighbour_pairs(table, distance, cells):
+    """Close pairs among the hits of neighbouring cells of size distance (all of them)."""
     keys = _hash(table.cone, cells)
     order = np.argsort(keys, kind="stable")
     sorted_keys = keys[order]
@@ -190,6 +215,134 @@ def _close_pairs(table, distance):
     return np.concatenate(found_i), np.concatenate(found_j)
 
 
+def _clique_pairs(table, distance, cell, lo):
+    """Close pairs that chain every group of a dense cloud, in about linear time.
+
+    In cells of size distance / (sqrt(3) 1.001) every two hits are closer than distance: each
+    cell's hits are joined by a star. Two cells up to two apart may hold close hits: their first
+    few hits are compared; of the pairs of cells that leaves apart, a small one compares all its
+    hits, a large one looks for one close pair, block by block, while the two are not joined."""
+    n = len(table)
+    cells = np.floor((table.points - lo) / cell).astype(np.int64)
+    keys = np.column_stack([table.cone, cells])
+    order = np.lexsort(keys.T[::-1])
+    sorted_keys = keys[order]
+    fresh = np.r_[True, (sorted_keys[1:] != sorted_keys[:-1]).any(axis=1)]
+    starts = np.flatnonzero(fresh)
+    sizes = np.diff(np.r_[starts, n])
+    group = np.empty(n, dtype=np.int64)
+    group[order] = np.cumsum(fresh) - 1
+    heads = order[starts]
+    found_i, found_j = [heads[group[order[~fresh]]]], [order[~fresh]]
+
+    a, b = _neighbour_cells(sorted_keys[starts])
+    # First the first few hits of each cell against those of the other: that joins nearly every
+    # pair of cells of a dense cloud. Then all the hits of the pairs not joined yet.
+    sample = np.minimum(sizes, _SAMPLE)
+    i, j = _pairs_between(table.points, order, starts, sample, a, b, distance)
+    found_i.append(i)
+    found_j.append(j)
+    joined = _components(len(starts), group[i], group[j])
+    left = (joined[a] != joined[b]) & ((sizes[a] > _SAMPLE) | (sizes[b] > _SAMPLE))
+    a, b = a[left], b[left]
+    small = sizes[a] * sizes[b] <= _DENSE
+    i, j = _pairs_between(table.points, order, starts, sizes, a[small], b[small], distance)
+    found_i.append(i)
+    found_j.append(j)
+    # The dense pairs, joined as they are found (a union-find over the cells).
+    cross = np.concatenate(found_i[1:]), np.concatenate(found_j[1:])
+    parent = _components(len(starts), group[cross[0]], group[cross[1]]).tolist()
+
+    def root(g):
+        while parent[g] != g:
+            parent[g] = parent[parent[g]]
+            g = parent[g]
+        return g
+
+    for ga, gb in zip(a[~small].tolist(), b[~small].tolist(), strict=True):
+        ra, rb = root(ga), root(gb)
+        if ra == rb:
+            continue
+        pair = _first_close_pair(table.points, order[starts[ga]:starts[ga] + sizes[ga]],
+                                 order[starts[gb]:starts[gb] + sizes[gb]], distance)
+        if pair is not None:
+            parent[max(ra, rb)] = min(ra, rb)
+            found_i.append(np.array([pair[0]]))
+            found_j.append(np.array([pair[1]]))
+    return np.concatenate(found_i), np.concatenate(found_j)
+
+
+def _neighbour_cells(cell_keys):
+    """(a, b): cells (rows of cell_keys: cone, x, y, z) of one cone with b = a + an offset of
+    _FORWARD. Found by hash, kept only where the keys match exactly."""
+    cone, cells = cell_keys[:, 0], cell_keys[:, 1:]
+    hashes = _hash(cone, cells)
+    order = np.argsort(hashes, kind="stable")
+    sorted_hashes = hashes[order]
+    found_a, found_b = [], []
+    for offset in _FORWARD:
+        target = cells + offset
+        probe = _hash(cone, target)
+        left = np.searchsorted(sorted_hashes, probe, "left")
+        counts = np.searchsorted(sorted_hashes, probe, "right") - left
+        a = np.repeat(np.arange(len(cells)), counts)
+        within = np.arange(len(a)) - np.repeat(np.cumsum(counts) - counts, counts)
+        b = order[np.repeat(left, counts) + within]
+        exact = (cone[b] == cone[a]) & (cells[b] == target[a]).all(axis=1)
+        found_a.append(a[exact])
+        found_b.append(b[exact])
+    return np.concatenate(found_a), np.concatenate(found_b)
+
+
+def _pairs_between(points, order, starts, sizes, a, b, distance):
+    """Close pairs among all pairs of hits of cells a[k] and b[k], CHUNK candidates at a time."""
+    count = sizes[a] * sizes[b]
+    ends = np.cumsum(count)
+    found_i, found_j = [np.empty(0, dtype=np.int64)], [np.empty(0, dtype=np.int64)]
+    start = 0
+    while start < len(a):
+        stop = max(start + 1, int(np.searchsorted(ends, ends[start] - count[start] + CHUNK,
+                                                  "right")))
+        k = np.arange(start, min(stop, len(a)))
+        pair = np.repeat(k, count[k])
+        local = np.arange(len(pair)) - np.repeat(np.cumsum(count[k]) - count[k], count[k])
+        width = sizes[b[pair]]
+        i = order[starts[a[pair]] + local // width]
+        j = order[starts[b[pair]] + local % width]
+        close = np.linalg.norm(points[i] - points[j], axis=1) < distance
+        found_i.append(i[close])
+        found_j.append(j[close])
+        start = k[-1] + 1
+    return np.concatenate(found_i), np.concatenate(found_j)
+
+
+def _first_close_pair(points, rows_a, rows_b, distance):
+    """A pair of the two cells' hits closer than distance (rows), or None; _BLOCK at a time."""
+    other = points[rows_b]
+    step = max(1, _BLOCK // len(rows_b))
+    for start in range(0, len(rows_a), step):
+        rows = rows_a[start:start + step]
+        close = np.linalg.norm(points[rows][:, None, :] - other[None, :, :], axis=2) < distance
+        hit = np.flatnonzero(close)
+        if hit.size:
+            return int(rows[hit[0] // len(rows_b)]), int(rows_b[hit[0] % len(rows_b)])
+    return None
+
+
+def _components(n, i, j):
+    """The connected components of n nodes joined by the pairs (i, j): each node's lowest."""
+    labels = np.arange(n)
+    while True:
+        low = np.minimum(labels[i], labels[j])
+        new = labels.copy()
+        np.minimum.at(new, i, low)
+        np.minimum.at(new, j, low)
+        new = new[new]
+        if np.array_equal(new, labels):
+            return labels
+        labels = new
+
+
 def merge(table: HitTable, distance: float) -> HitTable:
     """Hits of the same cone closer than distance (chained) become one, at their mean.
 
@@ -198,17 +351,7 @@ def merge(table: HitTable, distance: float) -> HitTable:
     """
     if distance <= 0.0 or len(table) < 2:
         return table
-    i, j = _close_pairs(table, distance)
-    labels = np.arange(len(table))
-    while True:
-        low = np.minimum(labels[i], labels[j])
-        new = labels.copy()
-        np.minimum.at(new, i, low)
-        np.minimum.at(new, j, low)
-        new = new[new]
-        if np.array_equal(new, labels):
-            break
-        labels = new
+    labels = _components(len(table), *_close_pairs(table, distance))
     first, group = np.unique(labels, return_inverse=True)
     size = np.bincount(group)
     mean = np.stack([np.bincount(group, table.points[:, k]) for k in range(3)], axis=1)

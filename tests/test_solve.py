@@ -217,3 +217,89 @@ def test_a_merged_hit_keeps_its_first_hits_t_kind_and_index():
     from addon.properties import MERGE_DESCRIPTION
 
     assert "t, kind and index of the group's first hit" in MERGE_DESCRIPTION
+
+
+def _single_linkage(points, cone, distance):
+    """Brute force: each hit's lowest row over the chains of the "closer than" graph."""
+    close = ((np.linalg.norm(points[:, None] - points[None], axis=2) < distance)
+             & (cone[:, None] == cone[None]))
+    label = np.arange(len(points))
+    while True:
+        new = np.where(close, label[None, :], len(points)).min(axis=1)
+        if np.array_equal(new, label):
+            return label
+        label = new
+
+
+def _labels(table, i, j):
+    from addon import solve as solve_module
+
+    return solve_module._components(len(table), i, j)
+
+
+def _blobs(seed):
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(0, 1, size=(6, 3))
+    points = np.concatenate([c + rng.normal(size=(400, 3)) * 0.05 for c in centres])
+    return hit_table(points, rng.integers(0, 2, len(points)))
+
+
+def _lattice():
+    # Each point of a grid of spacing 0.125 (exact in binary) three times: the copies are close,
+    # neighbours are exactly the merge distance apart (not closer than it), or just closer.
+    grid = np.stack(np.meshgrid(*[np.arange(8) * 0.125] * 3, indexing="ij"), -1).reshape(-1, 3)
+    return hit_table(np.repeat(grid, 3, axis=0), np.zeros(3 * len(grid), np.int64))
+
+
+def _gapped():
+    # Along x, merge distance 1 (cliques 0.577 wide): dense clusters A, B and C in cells 0, 2
+    # and 4. A and B are joined only by hits that come last in their cells (x = 0.55, 1.2), so
+    # a large pair of cells is searched; B and C are candidates with no close pair at all.
+    rng = np.random.default_rng(2)
+
+    def cluster(x0, extra):
+        bulk = np.column_stack([x0 + rng.uniform(0, 0.05, 200), rng.uniform(0, 0.01, (200, 2))])
+        return np.concatenate([bulk, np.array([[x, 0.005, 0.005] for x in extra]).reshape(-1, 3)])
+
+    points = np.concatenate([cluster(0.0, [0.55]), cluster(1.5, [1.2]), cluster(2.6, [])])
+    return hit_table(points, np.zeros(len(points), np.int64))
+
+
+@pytest.mark.parametrize("path", ["neighbour", "clique", "merge"])
+@pytest.mark.parametrize("case", [("blobs", 0.02), ("blobs", 0.06), ("blobs", 0.15),
+                                  ("lattice", 0.125), ("lattice", 0.125 * 1.0000001),
+                                  ("gapped", 1.0)])
+def test_every_pairing_gives_the_groups_of_brute_force_single_linkage(case, path):
+    from addon import solve as solve_module
+
+    name, distance = case
+    table = {"blobs": lambda: _blobs(11), "lattice": _lattice, "gapped": _gapped}[name]()
+    expected = _single_linkage(table.points, table.cone, distance)
+    if path == "neighbour":
+        got = _labels(table, *solve_module._neighbour_pairs(
+            table, distance, solve_module._cells(table.points, distance)))
+    elif path == "clique":
+        got = _labels(table, *solve_module._clique_pairs(
+            table, distance, distance * solve_module._CLIQUE, table.points.min(axis=0)))
+    else:
+        got = _labels(table, *solve_module._close_pairs(table, distance))
+        merged = merge(table, distance)
+        assert len(merged) == len(np.unique(expected))
+    np.testing.assert_array_equal(got, expected)
+    if name == "lattice":
+        assert len(np.unique(expected)) == (512 if distance == 0.125 else 1)
+    if name == "gapped":
+        assert len(np.unique(expected)) == 2
+
+
+def test_a_dense_cloud_is_chained_by_about_one_pair_per_hit():
+    # 50,000 hits, merge distance a third of their extent: every pair of cells of that size
+    # would compare ~4e8 pairs; cliques take a star each and one close pair per joined cell.
+    rng = np.random.default_rng(4)
+    table = hit_table(rng.uniform(0, 1, size=(50_000, 3)), np.zeros(50_000, np.int64))
+    i, j = _close_pairs(table, 0.3)
+    assert len(i) < 2 * len(table)
+    assert np.all(np.linalg.norm(table.points[i] - table.points[j], axis=1) < 0.3)
+    merged = merge(table, 0.3)
+    assert len(merged) == 1
+    np.testing.assert_allclose(merged.points[0], table.points.mean(axis=0))
