@@ -885,7 +885,16 @@ def _finish(cone: Cone, g: _Rows):
     if has_top or has_bottom:
         cap_h = cone.height if has_top else cone.h_min
         diameter = 2.0 * k * cap_h
-        perp = np.abs(dz) * diameter <= err_len + _SAFETY * e_d * diameter
+        rise = np.abs(dz) * diameter
+        perp = rise <= err_len + _SAFETY * e_d * diameter
+        # ... but only near a cap plane, or level within the direction's own error: elsewhere
+        # the crossings (h - z0) / dz below are well defined (a steep line 1e20 away, whose
+        # height error dwarfs the disk, was taken for a level one and missed the cone).
+        near_cap = np.abs(dz) <= _SAFETY * e_d
+        for level, present in ((cone.height, has_top), (cone.h_min, has_bottom)):
+            if present:
+                near_cap |= np.abs(z0 - level) <= err_len + rise
+        perp &= near_cap
         inside = (z0 >= cone.h_min - err_len) & (z0 <= cone.height + err_len)
         cap_plane = perp & (((np.abs(z0 - cone.height) <= err_len) if has_top else False)
                             | ((np.abs(z0 - cone.h_min) <= err_len) if has_bottom else False))

@@ -15,6 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from addon import solver
 from addon.solver import Cone, Kind, intersect
 from tests import oracle
 
@@ -249,3 +250,26 @@ def test_the_oracle_comparison_covered_at_least_10000_pairs():
     if not COMPARED:
         pytest.skip("run together with test_random_lines_match_the_oracle")
     assert sum(COMPARED) >= 10_000
+
+
+@pytest.mark.parametrize("lean", [True, False])
+@pytest.mark.parametrize("origin, direction, vertex, axis, angle", [
+    ((1e20, 1e-300, -5.0080104), (-2.49388823, -0.45794854, -0.35040913),
+     (1268516.3138854513, -856335.1873274667, -800781.0395780571),
+     (-0.923876241241187, -0.1566678424494441, -0.3491530867861438), 0.4),
+    ((-3.66530751, -4.41371743, 1e150), (0.3933216, -0.99100122, -0.01801457),
+     (0.0, 0.0, 0.0), (0.22160279385076737, 0.6736081207243511, 0.7050846058819766), 1.2),
+])
+def test_a_steep_line_from_far_away_is_not_taken_for_one_in_a_cap_plane(
+        origin, direction, vertex, axis, angle, lean):
+    # With coordinates of 1e20 (or 1e150) the error of a height dwarfs the cap of an infinite
+    # frustum; the exact tiers took these lines, nearly along the axis, for level ones lying
+    # off the cap plane, and missed the cone they cross far up.
+    cone = Cone(vertex, axis, angle, h_min=0.5)
+    kind, ts, near, _ = oracle.solve(cone.vertex, cone.axis, cone.angle, cone.height,
+                                     cone.h_min, cone.capped, origin, direction, 0.0, math.inf)
+    assert (kind, len(ts), near) == (Kind.CROSSING, 1, False)
+    hits = solver._intersect(cone, np.array(origin), np.array(direction), 0.0, math.inf,
+                             lean=lean)
+    assert (hits.kind[0], hits.count[0]) == (Kind.CROSSING, 1)
+    assert hits.t[0, 0] == pytest.approx(float(ts[0]), rel=1e-9)

@@ -180,3 +180,39 @@ def test_rows_left_to_the_exact_tiers_are_pooled_across_chunks(monkeypatch):
         left += not _lean_accepts(cone, origins[j:j + 1], directions[j:j + 1], lo[j:j + 1],
                                   hi[j:j + 1])[0]
     assert left > 100  # many of them went to the exact tiers
+
+
+EXTREMES = np.array([0.0, 1e-300, -1e-300, 1e-200, 1e-150, 1e-20, 1e-8, 0.5, -1.0, 3.0, 1e6, -1e6,
+                     1e20, 1e150, 1e200, 1e300, np.inf, -np.inf, np.nan])
+
+
+def test_the_tiers_agree_on_rows_with_extreme_or_invalid_values():
+    # Ordinary rays with a few coordinates, direction lengths and range ends replaced by
+    # magnitudes from 1e-300 to 1e300, zeros, infinities and NaNs, on cones of every kind.
+    rng = np.random.default_rng(8)
+    for _ in range(40):
+        n = 2000
+        origins = rng.normal(size=(n, 3)) * 3
+        directions = rng.normal(size=(n, 3))
+        for arr in (origins, directions):
+            odd = rng.random((n, 3)) < 0.05
+            arr[odd] = rng.choice(EXTREMES, odd.sum())
+        with np.errstate(over="ignore", invalid="ignore"):
+            directions *= np.where(rng.random(n) < 0.1, 10.0 ** rng.uniform(-250, 250, n),
+                                   1.0)[:, None]
+        lo = np.where(rng.random(n) < 0.1, rng.choice(EXTREMES, n), 0.0)
+        hi = np.where(rng.random(n) < 0.1, rng.choice(EXTREMES, n), np.inf)
+        height = rng.choice([math.inf, 2.0, 1e-3, 1e6])
+        cone = Cone(rng.normal(size=3) * rng.choice([0.0, 1.0, 1e6]), rng.normal(size=3),
+                    rng.choice([1e-9, 1e-3, 0.4, 1.2, math.pi / 2 - 1e-6]), height=height,
+                    h_min=rng.choice([0.0, 0.5]) * (height if math.isfinite(height) else 1.0),
+                    capped=bool(rng.random() < 0.5))
+        both = solver._intersect(cone, origins, directions, lo, hi)
+        exact = solver._intersect(cone, origins, directions, lo, hi, lean=False)
+        with np.errstate(invalid="ignore"):  # inf - inf where both are the same infinity
+            same_t = ((both.t == exact.t) | (np.isnan(both.t) & np.isnan(exact.t))
+                      | (np.abs(both.t - exact.t) <= 1e-9 * (np.abs(exact.t) + 1)))
+        bad = np.flatnonzero((both.kind != exact.kind) | (both.count != exact.count)
+                             | ~same_t.all(axis=1))
+        assert bad.size == 0, (cone, origins[bad[0]], directions[bad[0]], lo[bad[0]],
+                               hi[bad[0]], both.t[bad[0]], exact.t[bad[0]])
