@@ -178,9 +178,9 @@ def _close_pairs(table, distance):
         return _star(table)
     cells = _cells(table.points, distance)
     _, sizes = np.unique(np.column_stack([table.cone, cells]), axis=0, return_counts=True)
+    dense = (sizes.astype(float) ** 2).sum() > _SPARSE * len(table)
     cell = distance * _CLIQUE
-    if (sizes.astype(float) ** 2).sum() > _SPARSE * len(table) and \
-            cell >= float(span.max()) * FINEST_CELL:
+    if dense and cell >= float(span.max()) * FINEST_CELL:
         return _clique_pairs(table, distance, cell, lo)
     return _neighbour_pairs(table, distance, cells)
 

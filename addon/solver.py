@@ -399,8 +399,6 @@ def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # twice it times lam the error of the root's height.
 _LEAN_TOL = 2.0**12 * _EPS
 _LEAN_BIG = 1e300  # a finite stand-in for an infinite error, so that it can be multiplied by 0
-
-
 _LEAN_FLOATS = 24  # scratch rows of the lean tier (see _lean)
 _LEAN_MASKS = 6
 
