@@ -354,14 +354,13 @@ def _solve_rows(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, rows) -> Non
         out_kind[idx] = sub_kind
 
 
-def _to_frame(cone: Cone, rows: np.ndarray, out=None) -> np.ndarray:
-    """Rows (n, 3) in the cone's frame, as contiguous rows (3, n) (into out if given).
+def _to_frame(cone: Cone, rows: np.ndarray) -> np.ndarray:
+    """Rows (n, 3) in the cone's frame, as contiguous rows (3, n).
 
     Written out rather than a BLAS product, whose rounding depends on the batch size: a line gets
     the same answer alone or among millions. An axis-aligned cone (the usual case in an object's
     local space) only permutes and flips coordinates, which is exact and cheap."""
-    if out is None:
-        out = np.empty((3, len(rows)))
+    out = np.empty((3, len(rows)))
     if cone._perm is not None:
         for i in range(3):
             np.multiply(rows[:, cone._perm[i]], cone._signs[i], out=out[i])
@@ -423,8 +422,8 @@ def _lean(cone: Cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, work) -> np.
     c2, nd, base, sq, half, ell, lam, size, e_t, e_h = w[9:19]
     s1, s2, s3 = s
     accept, two, miss, hit_lo, hit_hi, m = masks
-    _lean_frame(cone, p, cone.vertex, q)
-    _lean_frame(cone, d, None, f)
+    _lean_frame(cone, p, cone.vertex, q, s)
+    _lean_frame(cone, d, None, f, s)
     x, y, z = q
     dx, dy, dz = f
 
@@ -551,13 +550,17 @@ def _lean(cone: Cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, work) -> np.
     return np.flatnonzero(accept)
 
 
-def _lean_frame(cone: Cone, rows, origin, out) -> None:
-    """Rows (n, 3) minus origin, in the cone's frame, into out (3, n).
+def _lean_frame(cone: Cone, rows, origin, out, scratch) -> None:
+    """Rows (n, 3) minus origin, in the cone's frame, into out (3, n) (scratch: another (3, n)).
 
     A permutation frame only gathers columns; the signs of u and v are left out, as the lean tier
     uses x and y only in x^2, y^2, x dx and y dy."""
     if cone._perm is None:
-        _to_frame(cone, rows, out)
+        frame = cone._frame
+        np.multiply(frame[:, 0:1], rows[:, 0], out=out)
+        for j in (1, 2):
+            np.multiply(frame[:, j:j + 1], rows[:, j], out=scratch)
+            out += scratch
         if origin is not None:
             out -= cone._vertex_frame[:, None]
         return
