@@ -3,9 +3,10 @@
 addon.solver.intersect solves the rows clear of every threshold in a lean tier and hands the others
 to the exact tiers (see the module's notes). Here both run on lines built to sit at every threshold
 of the case table and at distances from it between 0 and 1e-3: tangents, generators, lines through
-the vertex, rims, cap planes, range ends on a hit. Whatever the lean tier accepts must match the
-exact tiers in kind, count and t; and the sets must exercise it, i.e. it accepts most generic lines
-and rejects the exactly degenerate ones.
+the vertex, rims, cap disks and planes, range ends on a hit; and on rows fuzzed with extreme and
+invalid values. Whatever the lean tier accepts must match the exact tiers in kind, count and t;
+and the sets must exercise it: it accepts most generic lines, and both accepts and rejects lines
+near the thresholds.
 """
 
 from __future__ import annotations
