@@ -253,6 +253,20 @@ def check_markers(run, edge_mode, label, expected=None, lift=0.0):
               all(all(k in obj for k in ("cone", "source", "index", "t", "kind")) for obj in found))
 
 
+def redo_with_line_edges(run, prefix, marker_label, expected=None):
+    """The redo panel of the last Cone Intersect, changed to edge_mode LINE: what the panel does
+    when a property changes (set it on the last operator, undo its step, run it again)."""
+    run.check(f"{prefix}redo panel shown", window_parts()[2]["HUD"].width > 1,
+              f"HUD region {window_parts()[2]['HUD'].width} px wide")
+    last = bpy.context.window_manager.operators[-1]
+    run.require(f"{prefix}Cone Intersect is the operator the redo panel shows",
+                last.bl_idname == "OBJECT_OT_cone_intersect", last.bl_idname)
+    last.properties.edge_mode = "LINE"
+    result, _ = call(bpy.ops.ed.undo_redo)
+    run.check(f"{prefix}redo with edge_mode LINE finished", result == {"FINISHED"}, result)
+    check_markers(run, "LINE", marker_label, expected)
+
+
 def build_rails():
     """The edit-mode scene: "Rails" beside the mesh cone, both selected (Rails active), the
     rails RAILS_SELECTED and none of the cone's elements selected for edit mode."""
@@ -344,15 +358,8 @@ def edit_mode_steps(run):
               differences(before, after_run))
     yield REDRAW
 
-    run.check("edit mode: redo panel shown", window_parts()[2]["HUD"].width > 1,
-              f"HUD region {window_parts()[2]['HUD'].width} px wide")
-    last = bpy.context.window_manager.operators[-1]
-    run.require("edit mode: Cone Intersect is the operator the redo panel shows",
-                last.bl_idname == "OBJECT_OT_cone_intersect", last.bl_idname)
-    last.properties.edge_mode = "LINE"
-    result, _ = call(bpy.ops.ed.undo_redo)
-    run.check("edit mode: redo with edge_mode LINE finished", result == {"FINISHED"}, result)
-    check_markers(run, "LINE", "edit mode, after redo with edge_mode LINE", EDIT_HITS["LINE"])
+    redo_with_line_edges(run, "edit mode: ", "edit mode, after redo with edge_mode LINE",
+                         EDIT_HITS["LINE"])
     redone = edit_snapshot()
     run.check("edit mode: redo kept edit mode, its objects and selection",
               redone["mode"] == "EDIT_MESH" and redone["edit meshes"] == before["edit meshes"],
@@ -518,17 +525,7 @@ def steps(run):
               reports == [f"Info: {hits} hits from {LINES} lines on {len(CONES)} cones"], reports)
     check_markers(run, "SEGMENT", "after Cone Intersect")
     yield REDRAW
-    run.check("redo panel shown", window_parts()[2]["HUD"].width > 1,
-              f"HUD region {window_parts()[2]['HUD'].width} px wide")
-    last = bpy.context.window_manager.operators[-1]
-    run.require("Cone Intersect is the operator the redo panel shows",
-              last.bl_idname == "OBJECT_OT_cone_intersect", last.bl_idname)
-    # What the redo panel does when a property changes: set it on the last operator, undo its
-    # step and run it again with the new value.
-    last.properties.edge_mode = "LINE"
-    result, _ = call(bpy.ops.ed.undo_redo)
-    run.check("redo with edge_mode LINE finished", result == {"FINISHED"}, result)
-    check_markers(run, "LINE", "after redo with edge_mode LINE")
+    redo_with_line_edges(run, "", "after redo with edge_mode LINE")
     # Open the redo panel (a click on its header) and make the markers easier to see in the
     # screenshot with a second redo.
     hud = window_parts()[2]["HUD"]
