@@ -151,10 +151,22 @@ def _star(table):
     """(first hit of its cone, hit) for every other hit: each cone's hits as one group."""
     order = np.lexsort((np.arange(len(table)), table.cone))
     cones = table.cone[order]
-    starts = np.flatnonzero(np.r_[True, cones[1:] != cones[:-1]])
+    return _stars(order, np.flatnonzero(np.r_[True, cones[1:] != cones[:-1]]))
+
+
+def _stars(order, starts):
+    """(first row of its group, row) for every other row, the groups being the runs of order
+    that begin at starts."""
     first = np.repeat(order[starts], np.diff(np.r_[starts, len(order)]))
     keep = first != order
     return first[keep], order[keep]
+
+
+def _ranges(starts, counts):
+    """(k, position) for every position of the ranges starts[k] .. starts[k] + counts[k] - 1."""
+    owner = np.repeat(np.arange(len(counts)), counts)
+    offset = np.arange(len(owner)) - np.repeat(np.cumsum(counts) - counts, counts)
+    return owner, starts[owner] + offset
 
 
 def _cells(points, distance):
@@ -202,10 +214,8 @@ def _neighbour_pairs(table, distance, cells):
             stop = max(start + 1, int(np.searchsorted(ends, ends[start] - counts[start] + CHUNK,
                                                       "right")))
             rows = np.arange(start, min(stop, len(table)))
-            n = counts[rows]
-            i = np.repeat(rows, n)
-            within = np.arange(len(i)) - np.repeat(np.cumsum(n) - n, n)
-            j = order[np.repeat(lo_rows[rows], n) + within]
+            owner, position = _ranges(lo_rows[rows], counts[rows])
+            i, j = rows[owner], order[position]
             keep = (i < j) & (table.cone[i] == table.cone[j])
             i, j = i[keep], j[keep]
             close = np.linalg.norm(table.points[i] - table.points[j], axis=1) < distance
@@ -232,8 +242,8 @@ def _clique_pairs(table, distance, cell, lo):
     sizes = np.diff(np.r_[starts, n])
     group = np.empty(n, dtype=np.int64)
     group[order] = np.cumsum(fresh) - 1
-    heads = order[starts]
-    found_i, found_j = [heads[group[order[~fresh]]]], [order[~fresh]]
+    star_i, star_j = _stars(order, starts)
+    found_i, found_j = [star_i], [star_j]
 
     a, b = _neighbour_cells(sorted_keys[starts])
     # First the first few hits of each cell against those of the other: that joins nearly every
@@ -284,10 +294,8 @@ def _neighbour_cells(cell_keys):
         target = cells + offset
         probe = _hash(cone, target)
         left = np.searchsorted(sorted_hashes, probe, "left")
-        counts = np.searchsorted(sorted_hashes, probe, "right") - left
-        a = np.repeat(np.arange(len(cells)), counts)
-        within = np.arange(len(a)) - np.repeat(np.cumsum(counts) - counts, counts)
-        b = order[np.repeat(left, counts) + within]
+        a, position = _ranges(left, np.searchsorted(sorted_hashes, probe, "right") - left)
+        b = order[position]
         exact = (cone[b] == cone[a]) & (cells[b] == target[a]).all(axis=1)
         found_a.append(a[exact])
         found_b.append(b[exact])
@@ -304,8 +312,8 @@ def _pairs_between(points, order, starts, sizes, a, b, distance):
         stop = max(start + 1, int(np.searchsorted(ends, ends[start] - count[start] + CHUNK,
                                                   "right")))
         k = np.arange(start, min(stop, len(a)))
-        pair = np.repeat(k, count[k])
-        local = np.arange(len(pair)) - np.repeat(np.cumsum(count[k]) - count[k], count[k])
+        owner, local = _ranges(np.zeros(len(k), dtype=np.int64), count[k])
+        pair = k[owner]
         width = sizes[b[pair]]
         i = order[starts[a[pair]] + local // width]
         j = order[starts[b[pair]] + local % width]
