@@ -354,21 +354,24 @@ def _solve_rows(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, rows) -> Non
         out_kind[idx] = sub_kind
 
 
-def _to_frame(cone: Cone, rows: np.ndarray) -> np.ndarray:
-    """Rows (n, 3) in the cone's frame, as contiguous rows (3, n).
+def _to_frame(cone: Cone, rows: np.ndarray, out=None, scratch=None) -> np.ndarray:
+    """Rows (n, 3) in the cone's frame, as contiguous rows (3, n) (into out if given; scratch:
+    another (3, n) for the products of a general frame).
 
     Written out rather than a BLAS product, whose rounding depends on the batch size: a line gets
     the same answer alone or among millions. An axis-aligned cone (the usual case in an object's
     local space) only permutes and flips coordinates, which is exact and cheap."""
-    out = np.empty((3, len(rows)))
+    out = np.empty((3, len(rows))) if out is None else out
     if cone._perm is not None:
         for i in range(3):
             np.multiply(rows[:, cone._perm[i]], cone._signs[i], out=out[i])
         return out
     frame = cone._frame
+    scratch = np.empty_like(out) if scratch is None else scratch
     np.multiply(frame[:, 0:1], rows[:, 0], out=out)
-    out += frame[:, 1:2] * rows[:, 1]
-    out += frame[:, 2:3] * rows[:, 2]
+    for j in (1, 2):
+        np.multiply(frame[:, j:j + 1], rows[:, j], out=scratch)
+        out += scratch
     return out
 
 
@@ -556,11 +559,7 @@ def _lean_frame(cone: Cone, rows, origin, out, scratch) -> None:
     A permutation frame only gathers columns; the signs of u and v are left out, as the lean tier
     uses x and y only in x^2, y^2, x dx and y dy."""
     if cone._perm is None:
-        frame = cone._frame
-        np.multiply(frame[:, 0:1], rows[:, 0], out=out)
-        for j in (1, 2):
-            np.multiply(frame[:, j:j + 1], rows[:, j], out=scratch)
-            out += scratch
+        _to_frame(cone, rows, out, scratch)
         if origin is not None:
             out -= cone._vertex_frame[:, None]
         return
