@@ -17,7 +17,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 from . import markers
 from .cones import NotACone, read_cone, selection_sources, split_selection
 from .lines import read_lines
-from .properties import DEFAULT_COLLECTION, EMPTY_DISPLAY_TYPES, option
+from .properties import DEFAULT_COLLECTION, EMPTY_DISPLAY_TYPES, SharedOptions
 from .solve import merge, solve
 
 _POLL_MODES = {"OBJECT", "EDIT_MESH"}
@@ -52,20 +52,13 @@ def _record_global_undo(context):
         bpy.data.texts.remove(bpy.data.texts.new(".cone_hits_undo"))
 
 
-class OBJECT_OT_cone_intersect(bpy.types.Operator):
+class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
     """Mark where the selected edges and empties meet the selected cones"""
 
     bl_idname = "object.cone_intersect"
     bl_label = "Cone Intersect"
     bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 - read by Blender, never mutated
 
-    edge_mode: option("edge_mode")
-    empty_mode: option("empty_mode")
-    empty_axis: option("empty_axis")
-    marker_type: option("marker_type")
-    collection: option("collection")
-    replace: option("replace")
-    merge_distance: option("merge_distance")
     display_type: EnumProperty(
         name="Empty Display", description="How empty markers are drawn",
         items=EMPTY_DISPLAY_TYPES, default="PLAIN_AXES",

@@ -98,50 +98,37 @@ MERGE_DESCRIPTION = (
     "Hits of the same cone closer than this (chained) become one marker at their mean, which "
     "keeps the t, kind and index of the group's first hit (0: off)"
 )
-# The options the operator and the sidebar share: one definition, so both have the same names,
-# descriptions and limits. option(name) makes a new property from it for a class annotation.
-_OPTIONS = {
-    "edge_mode": (EnumProperty, {"name": "Edges", "description": "How a mesh edge extends",
-                                 "items": EDGE_MODES, "default": "SEGMENT"}),
-    "empty_mode": (EnumProperty, {"name": "Empties", "description": "How an empty's line extends",
-                                  "items": EMPTY_MODES, "default": "RAY"}),
-    "empty_axis": (EnumProperty, {"name": "Empty Axis",
-                                  "description": "The empty's local axis its line follows",
-                                  "items": EMPTY_AXES, "default": "Z"}),
-    "marker_type": (EnumProperty, {"name": "Markers", "description": "What to create at the hits",
-                                   "items": MARKER_TYPES, "default": "EMPTY"}),
-    "collection": (StringProperty, {
-        "name": "Collection",
-        "description": "Collection of the markers (created if missing; empty: "
-                       f"{DEFAULT_COLLECTION})",
-        "default": DEFAULT_COLLECTION}),
-    "replace": (BoolProperty, {
-        "name": "Replace",
-        "description": "First remove the markers this add-on made earlier in that collection",
-        "default": True}),
-    "merge_distance": (FloatProperty, {
-        "name": "Merge Distance", "description": MERGE_DESCRIPTION, "default": 0.0, "min": 0.0,
-        "soft_max": 1.0, "subtype": "DISTANCE", "unit": "LENGTH"}),
-}
-SHARED_OPTIONS = tuple(_OPTIONS)
+class SharedOptions:
+    """The options the operator and the sidebar share, as a mixin of both classes: one
+    definition, so both have the same names, descriptions and limits."""
+
+    edge_mode: EnumProperty(name="Edges", description="How a mesh edge extends",
+                            items=EDGE_MODES, default="SEGMENT")
+    empty_mode: EnumProperty(name="Empties", description="How an empty's line extends",
+                             items=EMPTY_MODES, default="RAY")
+    empty_axis: EnumProperty(name="Empty Axis",
+                             description="The empty's local axis its line follows",
+                             items=EMPTY_AXES, default="Z")
+    marker_type: EnumProperty(name="Markers", description="What to create at the hits",
+                              items=MARKER_TYPES, default="EMPTY")
+    collection: StringProperty(
+        name="Collection",
+        description=f"Collection of the markers (created if missing; empty: {DEFAULT_COLLECTION})",
+        default=DEFAULT_COLLECTION)
+    replace: BoolProperty(
+        name="Replace",
+        description="First remove the markers this add-on made earlier in that collection",
+        default=True)
+    merge_distance: FloatProperty(
+        name="Merge Distance", description=MERGE_DESCRIPTION, default=0.0, min=0.0, soft_max=1.0,
+        subtype="DISTANCE", unit="LENGTH")
 
 
-def option(name):
-    """A new property for the shared option name (see _OPTIONS)."""
-    kind, keywords = _OPTIONS[name]
-    return kind(**keywords)
+SHARED_OPTIONS = tuple(SharedOptions.__annotations__)
 
 
-class ConeHitsSceneSettings(bpy.types.PropertyGroup):
+class ConeHitsSceneSettings(SharedOptions, bpy.types.PropertyGroup):
     """The sidebar's copy of the operator options (the buttons pass them on)."""
-
-    edge_mode: option("edge_mode")
-    empty_mode: option("empty_mode")
-    empty_axis: option("empty_axis")
-    marker_type: option("marker_type")
-    collection: option("collection")
-    replace: option("replace")
-    merge_distance: option("merge_distance")
 
 
 _CLASSES = (ConeHitsObjectSettings, ConeHitsSceneSettings)
