@@ -408,8 +408,10 @@ _LEAN_MASKS = 6
 def _lean_workspace(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Scratch rows for the lean tier, made once per intersect() and reused by every chunk: with
     dozens of arrays alive, a fresh 128 kB temporary costs numpy several times the arithmetic
-    written into it (about 3 MB whatever the number of lines)."""
-    return np.empty((_LEAN_FLOATS, n)), np.empty((_LEAN_MASKS, n), dtype=bool)
+    written into it (about 3 MB whatever the number of lines). The rows are 64 bytes further
+    apart than their length: rows a multiple of 4 kB apart alias in the CPU's check of loads
+    against pending stores, which made a division twice and the whole tier 6% slower here."""
+    return np.empty((_LEAN_FLOATS, n + 8))[:, :n], np.empty((_LEAN_MASKS, n), dtype=bool)
 
 
 def _lean(cone: Cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, work) -> np.ndarray:
@@ -563,12 +565,17 @@ def _lean_frame(cone: Cone, rows, origin, out, scratch) -> None:
         if origin is not None:
             out -= cone._vertex_frame[:, None]
         return
+    # One strided pass per coordinate, with the origin and the sign of w folded in: the values
+    # of a copy, a subtraction and a negation (but for the sign of a zero height, which nothing
+    # below depends on).
     for i, j in enumerate(cone._perm):
-        out[i] = rows[:, j]
-    if origin is not None:
-        out -= origin[cone._perm][:, None]
-    if cone._signs[2] < 0.0:
-        np.negative(out[2], out=out[2])
+        column, flip = rows[:, j], i == 2 and cone._signs[2] < 0.0
+        if origin is None:
+            (np.negative if flip else np.positive)(column, out=out[i])
+        elif flip:
+            np.subtract(origin[j], column, out=out[i])
+        else:
+            np.subtract(column, origin[j], out=out[i])
 
 
 def _lean_clear(a, b, level, err, gap, other, out) -> None:
@@ -598,10 +605,13 @@ def _lean_clear_pair(centre, radius, level, err, gap, out) -> None:
     np.greater(gap, err, out=out)
 
 
+_ZERO_UNLESS = np.array([np.nan, 0.0])
+
+
 def _nan_unless(mask, out):
-    """0 where mask, NaN elsewhere, into out (np.where on a mixed mask is several times slower)."""
-    np.copyto(out, mask)
-    return np.divide(0.0, out, out=out)
+    """0 where mask, NaN elsewhere, into out (np.where on a mixed mask is several times slower,
+    a conversion and a division 30% slower than this lookup)."""
+    return np.take(_ZERO_UNLESS, mask.view(np.uint8), out=out, mode="clip")
 
 
 def _lean_solid(cone, z, dz, dh, c2, half, e_t, e_h, lam, size, base, two, solid, solid_hi, m,
