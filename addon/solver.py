@@ -97,7 +97,7 @@ class Kind(IntEnum):
     CROSSING = 1  #: isolated points where the line enters or leaves the cone (or crosses it, open)
     TANGENT = 2  #: one touch point without entering: side tangent, vertex from outside, rim graze
     SEGMENT = 3  #: the line lies on the surface for t in [t[0], t[1]] (generator or cap chord)
-    INVALID = 4  #: zero, NaN or infinite origin or direction, or a NaN / reversed t-range
+    INVALID = 4  #: zero, NaN or infinite origin or direction; a NaN, reversed or empty t-range
 
 
 def _vector(value, name: str) -> np.ndarray:
@@ -232,7 +232,8 @@ class Hits:
     t (N, 2): parameters on each line, ascending, NaN where absent; count (N,): how many entries
     of t are valid (a SEGMENT has 2: its ends, possibly +-inf); kind (N,): Kind values;
     points (N, 2, 3): origins + t * directions, NaN where absent (computed on first use, from
-    the arrays given to intersect(), which are kept rather than copied).
+    the arrays given to intersect(), which are kept rather than copied); the end of a SEGMENT
+    at t = +-inf is no point: its coordinates are +-inf, and NaN where the direction is 0.
     """
 
     __slots__ = ("_directions", "_origins", "_points", "count", "kind", "t")
@@ -291,8 +292,9 @@ def intersect(cone: Cone, origins, directions, t_min=-math.inf, t_max=math.inf) 
 
     origins, directions: shape (3,) or (N, 3) (a (3,) one is shared by all rows); directions of
     any non-zero length. t_min, t_max: scalars or (N,) arrays (segments 0..1, rays 0..inf).
-    Rows with a zero, NaN or infinite origin or direction, or a NaN or reversed range, come back
-    as Kind.INVALID with count 0; they never raise and never disturb other rows.
+    Rows with a zero, NaN or infinite origin or direction, or a NaN, reversed or empty range
+    ([inf, inf] or [-inf, -inf] holds no real t), come back as Kind.INVALID with count 0; they
+    never raise and never disturb other rows.
     """
     return _intersect(cone, origins, directions, t_min, t_max)
 
@@ -715,7 +717,8 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
 
     norm2 = _dot3(df, df)
     valid = (np.isfinite(pf).all(axis=0) & np.isfinite(df).all(axis=0)
-             & (t_lo <= t_hi))  # also False where either bound is NaN
+             & (t_lo <= t_hi)  # also False where either bound is NaN
+             & (t_lo < np.inf) & (t_hi > -np.inf))  # [inf, inf] holds no real t
     extreme = valid & ~((norm2 > 1e-290) & (norm2 < 1e290))
     big = None
     if extreme.any():

@@ -400,6 +400,12 @@ def test_invalid_rows_do_not_disturb_their_neighbours():
         (good_p, good_d, 1.0, 0.0, Kind.INVALID),
         (good_p, (1e-200, 0, 0), -INF, INF, Kind.CROSSING),
         (good_p, (1e200, 0, 0), -INF, INF, Kind.CROSSING),
+        # Empty ranges: no real t (a generator line's segment clipped to them was [inf, inf]).
+        (good_p, good_d, INF, INF, Kind.INVALID),
+        (good_p, good_d, -INF, -INF, Kind.INVALID),
+        ((0, 0, 0), (K, 0, 1), INF, INF, Kind.INVALID),
+        ((0, 0, 0), (-K, 0, -1), -INF, -INF, Kind.INVALID),
+        ((0, 0, 0), (K, 0, 1), 0.0, INF, Kind.SEGMENT),
         (good_p, good_d, -INF, INF, Kind.CROSSING),
     ]
     p, d, lo, hi, kinds = (np.array(x, dtype=float) for x in zip(*rows, strict=True))
