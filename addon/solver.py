@@ -925,6 +925,20 @@ def _finish(cone: Cone, g: _Rows):
         es_lo = es_hi = 0.0
         cap_plane = np.zeros(n, dtype=bool)
 
+    # A side tangent whose touch is computed beyond a cap plane, by more than the errors of both,
+    # may still graze that cap's rim: where the line crosses the plane it can be within rounding
+    # of the surface (the touch of a tangent is only known to ~sqrt(eps), its error as a number,
+    # -c1/c2, is far smaller). The touch is then that crossing, when F there is within its error
+    # of 0.
+    r_touch = r_dbl
+    if has_top or has_bottom:
+        beyond = double & (c2 < 0.0) & ((r_dbl < s_lo - (es_lo + e_dbl))
+                                        | (r_dbl > s_hi + (es_hi + e_dbl)))
+        if beyond.any():
+            at_cap = np.clip(r_dbl, s_lo, s_hi)
+            f_cap = c0 + at_cap * (2.0 * c1 + c2 * at_cap)
+            r_touch = np.where(beyond & (np.abs(f_cap) <= err_f(at_cap)), at_cap, r_dbl)
+
     if cone.capped or not (has_top or has_bottom):
         # J: the infinite solid's interval [c_lo, c_hi] (NaN where empty), then the slab.
         # Case 3 first (nearly every line here), then the rare cases over it.
@@ -944,7 +958,7 @@ def _finish(cone: Cone, g: _Rows):
             cases = [(generator, tau_v + half_lo, tau_v + half_hi, e_v),
                      (linear & lin_up, np.where(c1 > 0.0, r_lin, -inf),
                       np.where(c1 > 0.0, inf, r_lin), e_lin),
-                     (double & neg2 & touch, r_dbl, r_dbl, e_dbl),
+                     (double & neg2 & touch, r_touch, r_touch, e_dbl),
                      (double & ~neg2, r_dbl + half_lo, r_dbl + half_hi, e_dbl)]
             c_lo[rare] = np.nan
             for mask, lo_, hi_, err_ in cases:
@@ -973,7 +987,12 @@ def _finish(cone: Cone, g: _Rows):
 
         special = point | on_surface
         if special.any():
-            mid = 0.5 * (j_lo + j_hi)
+            # The touch is in both ends' error intervals: the middle of their overlap leans to
+            # the better known end (a tangent's touch rather than the crossing of a cap plane
+            # by a nearly level line, which is known to err_len / |dz| only).
+            mid = 0.5 * (np.maximum(j_lo - e_lo, j_hi - e_hi)
+                         + np.minimum(j_lo + e_lo, j_hi + e_hi))
+            mid = np.where(np.isfinite(mid), mid, 0.5 * (j_lo + j_hi))
             touch_hit = point & in_range(mid, e_j)
             kind[touch_hit] = Kind.TANGENT
             res0[touch_hit] = mid[touch_hit]
@@ -994,9 +1013,9 @@ def _finish(cone: Cone, g: _Rows):
         kind[lin_hit] = Kind.CROSSING
         res0[lin_hit] = r_lin[lin_hit]
 
-        dbl_hit = double & height_ok(r_dbl, e_dbl) & in_range(r_dbl, e_dbl)
+        dbl_hit = double & height_ok(r_touch, e_dbl) & in_range(r_touch, e_dbl)
         kind[dbl_hit] = np.where(c2[dbl_hit] < 0.0, Kind.TANGENT, Kind.CROSSING)
-        res0[dbl_hit] = r_dbl[dbl_hit]
+        res0[dbl_hit] = r_touch[dbl_hit]
 
         hit1 = two & height_ok(r1, e_r1) & in_range(r1, e_r1)
         hit2 = two & height_ok(r2, e_r2) & in_range(r2, e_r2)

@@ -261,6 +261,45 @@ def test_line_grazing_the_rim_from_outside_touches_a_closed_cone_once(place):
     assert_hits(solve(place, p, d, **OPEN), Kind.CROSSING, [2])
 
 
+# Found by review: a line tangent to the rim circle and tilted out of the base plane by a
+# hair is also within rounding of tangent to the side there; its computed side touch lies a
+# little beyond the base, further than its error as a number, and the graze was lost.
+@pytest.mark.parametrize("tilt", [1e-6, -1e-6, 1e-8, -1e-10, 1e-12, -1e-13])
+@pytest.mark.parametrize("cone", [FINITE, OPEN, FRUSTUM, OPEN_FRUSTUM])
+def test_nearly_level_line_tangent_to_the_rim_grazes_it(place, cone, tilt):
+    # Through the rim point (1, 0, 2) along the rim; outside the solid on both sides (the side
+    # draws in above the rim, the base ends below it).
+    d = np.array([0.0, 1.0, tilt])
+    kind, count, t = solve(place, np.array([1.0, 0.0, 2.0]) - 2 * d, d, **cone)
+    assert kind == Kind.TANGENT and count == 1
+    # A tangent's touch is known to about sqrt(eps) of the sizes, more in the far placement.
+    assert t[0] == pytest.approx(2.0, rel=1e-4)
+
+
+@pytest.mark.parametrize("capped", [True, False])
+def test_rim_graze_of_a_needle_cone(capped):
+    r = math.tan(1e-3)  # the rim at height 1; the line rises out of the base plane by 1e-3
+    cone = Cone((0, 0, 0), (0, 0, 1), 1e-3, height=1.0, capped=capped)
+    hits = intersect(cone, (r, -1.0, 0.999), (0.0, 1.0, 1e-3))
+    assert hits.kind[0] == Kind.TANGENT and hits.count[0] == 1
+    assert hits.t[0, 0] == pytest.approx(1.0, rel=1e-6)
+
+
+@pytest.mark.parametrize("cone", [FINITE, OPEN])
+@pytest.mark.parametrize(("above", "slope", "gap"), [(2e-6, 1e-3, 2.5e-6), (1e-6, 0.1, 6e-11)])
+def test_tangent_just_beyond_the_base_misses(place, cone, above, slope, gap):
+    # Tangent to the infinite side just beyond the base (along the rim circle and a little
+    # down the generator), it crosses the base plane `gap` outside the rim: far above rounding,
+    # except in the far placement (1e6 away) for the smaller gap, where it is a graze.
+    touch = np.array([1 + above / 2, 0.0, 2 + above])
+    d = np.array([0.0, 1.0, 0.0]) - slope * touch / np.linalg.norm(touch)
+    kind, count, _ = solve(place, touch - 2 * d, d, **cone)
+    if place is PLACEMENTS["far"] and gap < 1e-9:
+        assert kind in (Kind.NONE, Kind.TANGENT)
+    else:
+        assert (kind, count) == (Kind.NONE, 0)
+
+
 def test_line_through_the_base_crosses_an_open_cone_once(place):
     # Enters through the side at height 1, would leave through the (absent) base.
     d = np.array([0.0, 0.0, 1.0])
