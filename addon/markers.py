@@ -25,8 +25,23 @@ def collection_name(name):
     return name if name and name.strip() else DEFAULT_COLLECTION
 
 
+def stored_name(name):
+    """name as Blender stores it in a new data-block: cut to the running Blender's ID name
+    limit at a UTF-8 character boundary, as Blender cuts it. Looking up the uncut name would
+    never find the collection made from it, and every run would make another one.
+
+    The limit is read from ID.name's RNA buffer size (NUL included), which creates nothing and
+    follows the Blender: 63 bytes up to 4.5, 255 from 5.0 (measured on 3.4, 4.2, 4.5 and 5.0).
+    """
+    limit = bpy.types.ID.bl_rna.properties["name"].length_max - 1
+    # Cut bytes of the valid UTF-8 of a str: "ignore" drops only a split last character.
+    return name.encode("utf-8")[:limit].decode("utf-8", errors="ignore")
+
+
 def ensure_collection(scene, name):
-    """The collection called name, created if missing and linked to the scene if not in it."""
+    """The collection called name (as Blender stores it: stored_name()), created if missing
+    and linked to the scene if not in it."""
+    name = stored_name(name)
     collection = bpy.data.collections.get(name)
     if collection is None or collection.library is not None:
         collection = bpy.data.collections.new(name)
@@ -36,7 +51,7 @@ def ensure_collection(scene, name):
 
 
 def find_collection(name):
-    collection = bpy.data.collections.get(name)
+    collection = bpy.data.collections.get(stored_name(name))
     return None if collection is None or collection.library is not None else collection
 
 

@@ -190,6 +190,36 @@ def test_collection_is_created_linked_and_reused_by_name():
     assert scenes.markers("My Hits") and not scenes.markers()
 
 
+# Longer than Blender's ID name limit: 63 bytes of UTF-8 up to 4.5, 255 from 5.0. Blender cuts
+# the Cyrillic ones inside a two-byte character, and drops that character.
+LONG_NAMES = {
+    "ascii 64 bytes": "Markers for the lighting review of sequence 042 shot 0100 take 3",
+    "cyrillic 66 bytes": "Маркеры пересечений конуса с лучами",
+    "ascii 324 bytes": " ".join(["Markers for the lighting review of sequence 042 shot 0100"] * 5),
+    "cyrillic 400 bytes": "ё" * 200,
+}
+
+
+@pytest.mark.parametrize("name", LONG_NAMES.values(), ids=LONG_NAMES)
+def test_a_collection_name_over_blenders_limit_is_found_again(name, capfd):
+    cone = scenes.add_cone()
+    edges = lines_through(cone, n=30, seed=3)
+    scenes.select(cone, edges)
+    before = set(bpy.data.collections)
+    for _ in range(2):
+        assert bpy.ops.object.cone_intersect(collection=name) == {"FINISHED"}
+    (collection,) = set(bpy.data.collections) - before
+    assert name.startswith(collection.name)
+    if len(name.encode()) > 255:
+        assert collection.name != name  # cut by every Blender: the case under test
+    made = tagged(collection)
+    assert len(made) == len({m.name for m in made}) == len(analytic(cone, edges)[0])
+    capfd.readouterr()
+    assert bpy.ops.object.cone_hits_clear(collection=name) == {"FINISHED"}
+    assert f"Info: Removed {len(made)} markers" in capfd.readouterr().out
+    assert tagged(collection) == []
+
+
 def test_merge_distance_joins_close_hits_of_one_cone():
     cone = scenes.add_cone()
     edges = scenes.add_edges("Edges", [(-3, 0, 0), (-3, 0.001, 0)], [(3, 0, 0), (3, 0.001, 0)])
