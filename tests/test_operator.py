@@ -165,6 +165,18 @@ def test_edit_mode_uses_selected_edges_and_keeps_cones_in_edit_mode_as_cones():
     bpy.ops.object.mode_set(mode="OBJECT")
 
 
+def test_edit_mode_also_takes_selected_objects_that_are_not_in_edit_mode():
+    # An empty selected beside the edited mesh is a line, as in object mode (README).
+    cone = scenes.add_cone()
+    a = scenes.add_edges("A", [(-3, 0, 0)], [(3, 0, 0)])
+    pointer = scenes.add_empty("Pointer", location=(0.2, 0, 3))
+    scenes.edit_mode(cone, a, select_edges={a: []})
+    pointer.select_set(True)
+    assert bpy.ops.object.cone_intersect(empty_mode="LINE") == {"FINISHED"}
+    assert sorted((m["source"], m["index"]) for m in scenes.markers()) == [("Pointer", -1)] * 2
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
 def test_running_twice_with_replace_leaves_the_same_markers():
     cone = scenes.add_cone()
     edges = lines_through(cone)
