@@ -34,7 +34,9 @@ open_mainfile(load_ui=False, use_scripts=False), after switching the auto-run pr
 and Blender workers start with --factory-startup --disable-autoexec: no text block, driver or
 other Python stored in a file runs, whatever the user's preferences say. If a process crashes
 or exceeds --timeout (default 600 s), only the file it was on becomes an error row; the others
-go on. Missing, unreadable, truncated and non-.blend files are error rows with the reason.
+go on. Missing, unreadable, truncated and non-.blend files, broken symbolic links and
+FIFOs or devices are error rows with the reason. In folders, names ending in .blend in any
+case are taken (not .blend1 backups).
 
 Scale. --shard K/N checks every N-th file of the sorted list starting at the K-th (1 <= K <= N),
 so N independent jobs (a Slurm array, Flamenco, Deadline) split any file list the same way;
@@ -66,6 +68,7 @@ import contextlib  # noqa: E402
 import json  # noqa: E402
 import selectors  # noqa: E402
 import signal  # noqa: E402
+import stat  # noqa: E402
 import subprocess  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -250,20 +253,39 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict]]:
-    """(the .blend files, error rows for arguments that are neither a file nor a folder)."""
+    """(the .blend files, error rows for the arguments and folder entries that are not)."""
     files, errors = [], []
     for argument in arguments:
         if os.path.isdir(argument):
             for folder, subfolders, names in os.walk(argument):
                 subfolders.sort()
-                files += [os.path.join(folder, n) for n in sorted(names) if n.endswith(".blend")]
+                # Any case (SCENE.BLEND from a Windows share), but not the .blend1 backups.
+                for name in sorted(n for n in names if n.lower().endswith(".blend")):
+                    _take(os.path.join(folder, name), files, errors)
                 if not recursive:
                     break
-        elif os.path.isfile(argument):
-            files.append(argument)
+        elif os.path.lexists(argument):
+            _take(argument, files, errors)
         else:
             errors.append(report.error_row(argument, "no such file or folder"))
     return files, errors
+
+
+def _take(path: str, files: list[str], errors: list[dict]) -> None:
+    """path into files if it is a regular file (or a link to one), else an error row: opening
+    a FIFO or a device would block its checker process until the timeout."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        errors.append(report.error_row(path, "broken symbolic link"))
+        return
+    except OSError as exc:
+        errors.append(report.error_row(path, f"cannot be read ({exc.strerror})"))
+        return
+    if stat.S_ISREG(mode):
+        files.append(path)
+    else:
+        errors.append(report.error_row(path, "not a regular file"))
 
 
 def _unique_sorted(files: list[str]) -> list[str]:

@@ -611,3 +611,27 @@ def test_checker_processes_start_when_the_package_has_another_name(cli, files, t
                             text=True, timeout=TIMEOUT)
     assert result.returncode == 0, result.stdout + result.stderr
     assert _report(elsewhere / "r.json")["files"][0]["hits"] == 8
+
+
+
+def test_a_folder_takes_regular_blend_files_of_any_case_and_reports_the_others(cli, files,
+                                                                              tmp_path):
+    folder, _ = files
+    scan = tmp_path / "scan"
+    scan.mkdir()
+    shutil.copy(folder / "good.blend", scan / "UPPER.BLEND")
+    shutil.copy(folder / "good.blend", scan / "backup.blend1")
+    os.mkfifo(scan / "fifo.blend")  # opening it would block a checker until the timeout
+    os.symlink(scan / "nowhere.blend", scan / "broken.blend")
+    os.symlink(scan / "UPPER.BLEND", scan / "link.blend")
+    result = cli.run(scan, scan / "fifo.blend", "--timeout", "60", "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    report = _report(tmp_path / "r.json")
+    errors = sorted((os.path.basename(r["path"]), r["error"]) for r in report["files"]
+                    if r["status"] == "error")
+    assert errors == [("broken.blend", "broken symbolic link"),
+                      ("fifo.blend", "not a regular file"),
+                      ("fifo.blend", "not a regular file")]
+    # link.blend is UPPER.BLEND again: checked once, under its first name in the sorted list.
+    assert [os.path.basename(r["path"]) for r in report["files"] if r["status"] == "pass"] == [
+        "UPPER.BLEND"]
