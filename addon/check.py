@@ -26,7 +26,9 @@ Files are never modified. Copies, each written with save_as_mainfile(copy=True):
 - --write-expectations: the scene with scene["cone_hits_expected"] set to the counts just found,
   at <file>.expected.blend beside the original, or at OUTPUT_DIR/<path> with --output-dir;
 where <path> is the file's path relative to the deepest folder holding all the files checked
-(before sharding, so shards agree). A copy that would land on its original is an error.
+(before sharding, so shards agree). A copy or report that would land on any file checked, or
+two that would land on one file, refuse the run before anything is checked (exit code 2), as do
+report paths that cannot be written.
 
 Safety. Every file is opened in a separate checker process (--jobs of them, each checks many
 files in turn; --isolate: a fresh process per file) with
@@ -101,7 +103,7 @@ a fail; usage errors are 2 too). Files are opened with their scripts disabled an
 modified, in Blender processes apart from this one: a crash costs only the file it was on."""
 
 HELP_EPILOG = """\
-copies (never over the original):
+copies (never over a file checked, nor over each other):
   --save-markers DIR      DIR/<path> with the markers in collection "Cone Hits"
   --write-expectations    <file>.expected.blend, or OUTPUT_DIR/<path> with --output-dir
   <path>: the file's path below the deepest folder that holds all the files checked.
@@ -326,10 +328,18 @@ def _check(args) -> int:
         build_parser().error("no files given")
     if args.output_dir and not args.write_expectations:
         build_parser().error("--output-dir is where --write-expectations writes: give both")
+    problem = _report_path_problem(args)
+    if problem:
+        return _refuse(problem)
     started = time.monotonic()
     files, missing = _expand(args.files, args.recursive)
     files = _unique_sorted(files)
     copies = _copy_paths(files, args)
+    # Before any file is opened: a copy written over a file that another checker process is
+    # reading, or two copies over each other, would silently corrupt the run.
+    problem = _output_collision(files, copies, args)
+    if problem:
+        return _refuse(problem)
     # Missing paths are part of the list too: a shard owns them and reports them once.
     items = sorted([(os.path.abspath(p), p, None) for p in files]
                    + [(os.path.abspath(r["path"]), r["path"], r) for r in missing],
@@ -343,8 +353,7 @@ def _check(args) -> int:
         if not items:
             # More shards than files: this one has nothing to do, which is not a failure.
             print(f"shard {k}/{n}: no files in this slice", file=sys.stderr)
-            _write_reports(args, [])
-            return 0
+            return 0 if _write_reports(args, []) else 2
     rows: list[dict | None] = [row for _, _, row in items]
     tasks = collections.deque(
         {"index": i, "path": os.path.abspath(path), "display": path, **copies.get(path, {})}
@@ -384,22 +393,99 @@ def _check(args) -> int:
         # Whatever went wrong above (even printing a row), the finished rows are reported.
         rows = [row if row is not None else report.error_row(
             items[i][1], "not checked: the checker failed") for i, row in enumerate(rows)]
-        _write_reports(args, rows)
-    return report.exit_code(rows)
+        written = _write_reports(args, rows)
+    return max(report.exit_code(rows), 0 if written else 2)
 
 
 def _raise_interrupted(signum, frame):
     raise Interrupted
 
 
-def _write_reports(args, rows):
-    if args.json:
-        report.write_json(args.json, rows)
-    if args.junit:
-        report.write_junit(args.junit, rows)
+def _refuse(message: str) -> int:
+    """A usage error found before checking anything: one line, exit code 2."""
+    print(f"{_prog()}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _report_path_problem(args) -> str | None:
+    """Why --json or --junit could not be written, found before the run rather than after it.
+
+    A missing folder is fine when it can be made (the report writer creates it, as a job
+    array's first task writing reports/part-1.json expects): the nearest existing one counts.
+    """
+    for flag, path in (("--json", args.json), ("--junit", args.junit)):
+        if path is None:
+            continue
+        if os.path.isdir(path):
+            return f"{flag} {path}: is a folder, not a file"
+        folder = os.path.dirname(os.path.abspath(path))
+        while not os.path.lexists(folder):
+            folder = os.path.dirname(folder)
+        if not os.path.isdir(folder):
+            return f"{flag} {path}: {folder} is not a folder"
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return f"{flag} {path}: cannot write in {folder} (permission denied)"
+    return None
+
+
+def _identity(path: str):
+    """What writing to path would replace: the file there if any (so that a hard link or a
+    symbolic link to an input is that input), else the path with its links resolved."""
+    real = os.path.realpath(path)
+    try:
+        info = os.stat(real)
+    except OSError:
+        return real
+    return info.st_dev, info.st_ino
+
+
+def _output_collision(files: list[str], copies: dict, args) -> str | None:
+    """Why the outputs (copies and reports) cannot all be written: one would replace an input,
+    or two would be written to the same file. All files count, not only this shard's: the
+    other shards read theirs at the same time."""
+    inputs = {_identity(path): path for path in files}
+    outputs = [("--json", args.json), ("--junit", args.junit)]
+    for path, targets in copies.items():
+        for kind, flag in (("markers", "--save-markers"),
+                           ("expectations", "--write-expectations")):
+            if targets[kind]:
+                outputs.append((f"the {flag} copy of {path}", targets[kind]))
+    written = {}
+    for what, target in outputs:
+        if target is None:
+            continue
+        key = _identity(target)
+        if key in inputs:
+            return (f"{what} would overwrite the input {inputs[key]}; nothing was checked "
+                    "(write the copies elsewhere: --save-markers DIR, --output-dir DIR)")
+        if key in written:
+            return (f"{what} and {written[key]} would both be written to {target}; nothing "
+                    "was checked")
+        written[key] = what
+    return None
+
+
+def _write_reports(args, rows) -> bool:
+    """Write --json and --junit; one that fails is a one-line error and does not stop the
+    other (returns whether both were written)."""
+    ok = True
+    for path, write, what in ((args.json, report.write_json, "JSON report"),
+                              (args.junit, report.write_junit, "JUnit XML")):
+        if not path:
+            continue
+        try:
+            write(path, rows)
+        except OSError as exc:
+            print(f"{_prog()}: error: could not write the {what} to {path}: "
+                  f"{exc.strerror or exc}", file=sys.stderr)
+            ok = False
+    return ok
 
 
 def _merge(args) -> int:
+    problem = _report_path_problem(args)
+    if problem:
+        return _refuse(problem)
     rows = []
     for path in args.reports:
         try:
@@ -410,8 +496,8 @@ def _merge(args) -> int:
     for row in rows:
         table.row(row)
     table.summary(rows)
-    _write_reports(args, rows)
-    return report.exit_code(rows)
+    written = _write_reports(args, rows)
+    return max(report.exit_code(rows), 0 if written else 2)
 
 
 def _worker_command(options: dict) -> tuple[list[str], dict]:

@@ -97,9 +97,15 @@ def _write_atomically(path: str, text: str) -> None:
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     partial = f"{path}.partial"
-    with open(partial, "w", encoding="utf-8") as f:
-        f.write(text)
-    os.replace(partial, path)
+    try:
+        with open(partial, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(partial, path)
+    except OSError:
+        # A full disk or a folder in the way: leave no half-written report behind.
+        with contextlib.suppress(OSError):
+            os.remove(partial)
+        raise
 
 
 # ---------------------------------------------------------------------------------------- text

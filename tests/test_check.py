@@ -635,3 +635,68 @@ def test_a_folder_takes_regular_blend_files_of_any_case_and_reports_the_others(c
     # link.blend is UPPER.BLEND again: checked once, under its first name in the sorted list.
     assert [os.path.basename(r["path"]) for r in report["files"] if r["status"] == "pass"] == [
         "UPPER.BLEND"]
+
+
+
+def test_copies_onto_an_input_or_onto_each_other_refuse_the_run(cli, files, tmp_path):
+    folder, _ = files
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(folder / "good.blend", work / "scene.blend")
+    # A copy left by an earlier run is an input now: its new copy would replace it.
+    shutil.copy(folder / "good.blend", work / "scene.expected.blend")
+    before = {name: hashlib.sha256((work / name).read_bytes()).hexdigest()
+              for name in os.listdir(work)}
+    out = tmp_path / "out"
+    runs = {
+        "expectations onto an input": ["--write-expectations"],
+        "markers onto an input": ["--save-markers", work],
+        "two copies onto one file": ["--write-expectations", "--output-dir", out,
+                                     "--save-markers", out],
+        "a report onto an input": ["--json", work / "scene.blend"],
+    }
+    for what, flags in runs.items():
+        result = cli.run(work, *flags)
+        assert result.returncode == 2, (what, result.stdout + result.stderr)
+        message = [line for line in result.stderr.splitlines() if ": error: " in line]
+        assert len(message) == 1 and "nothing was checked" in message[0], (what, result.stderr)
+        assert "file " not in result.stdout, what  # no table: nothing was checked
+    assert "would overwrite the input " + str(work / "scene.expected.blend") in cli.run(
+        work, "--write-expectations").stderr
+    assert {name: hashlib.sha256((work / name).read_bytes()).hexdigest()
+            for name in os.listdir(work)} == before
+    assert not out.exists()
+
+
+
+def test_report_paths_that_cannot_be_written_are_refused_before_the_run(cli, files, tmp_path):
+    folder, _ = files
+    (tmp_path / "a_file").write_text("")
+    for flags in (["--json", tmp_path], ["--junit", tmp_path / "a_file" / "r.xml"]):
+        result = cli.run(folder / "good.blend", *flags)
+        assert result.returncode == 2, result.stdout + result.stderr
+        assert "Traceback" not in result.stderr
+        errors = [line for line in result.stderr.splitlines() if ": error: " in line]
+        assert len(errors) == 1 and str(flags[1]) in errors[0], result.stderr
+        assert "file " not in result.stdout  # nothing was checked
+    # A folder that does not exist yet is made, as before (a job array's reports/part-K.json).
+    made = cli.run(folder / "good.blend", "--json", tmp_path / "new" / "r.json")
+    assert made.returncode == 0 and _report(tmp_path / "new" / "r.json")["files"]
+
+
+
+def test_a_report_that_fails_to_write_costs_neither_the_other_nor_a_traceback(cli, files,
+                                                                            tmp_path):
+    folder, _ = files
+    # Valid up front, but the JSON report's temporary file cannot be made at the end.
+    (tmp_path / "r.json.partial").mkdir()
+    result = cli.run(folder / "good.blend", "--json", tmp_path / "r.json", "--junit",
+                     tmp_path / "r.xml")
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "Traceback" not in result.stderr
+    errors = [line for line in result.stderr.splitlines() if ": error: " in line]
+    assert len(errors) == 1 and "could not write the JSON report to " + str(
+        tmp_path / "r.json") in errors[0], result.stderr
+    assert "1 passed" in result.stdout
+    assert ET.parse(tmp_path / "r.xml").getroot().get("tests") == "1"
+    assert not (tmp_path / "r.json").exists()
