@@ -10,10 +10,11 @@ passes, 1 when any fails, 2 when any is an error (an error outranks a fail; bad 
 Per file, in its active scene: the cones are the objects addon.cones.read_cone accepts (mesh
 cones, spots, cone empties, marked objects); the line sources are all other meshes and empties
 of the view layer (or only those in --collection), read as the operator reads them (the same
-split_selection / read_lines / solve code). The analytic hits are compared with Blender's mesh
-raycast through addon.raycast.verify_pairs (its faceting-aware tolerance, times
---tolerance-scale; spots and cone empties against a proxy of --proxy-sides sides), and their
-counts per cone with the scene's stored expectations, if any:
+split_selection / read_lines / solve code). Objects disabled in viewports are left out (they
+are not evaluated); so are collection instances, which are not expanded; each is a note. The
+analytic hits are compared with Blender's mesh raycast through addon.raycast.verify_pairs (its
+faceting-aware tolerance, times --tolerance-scale; spots and cone empties against a proxy of
+--proxy-sides sides), and their counts per cone with the scene's stored expectations, if any:
 
     scene["cone_hits_expected"] = '{"<cone object name>": <hit count>, ...}'   (a JSON string)
 
@@ -756,7 +757,13 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
 
     scene = bpy.context.scene
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    cones, bad, others = split_selection(list(bpy.context.view_layer.objects), depsgraph)
+    objects = list(bpy.context.view_layer.objects)
+    # Objects disabled in viewports (their monitor icon or their collection's) are not in the
+    # depsgraph: their matrix_world is not evaluated (the identity after loading in 4.x, the
+    # saved one in 3.4), so they are left out, alike in every version. Hidden ones (the eye
+    # icon) are evaluated and checked.
+    enabled = [obj for obj in objects if obj.evaluated_get(depsgraph) != obj]
+    cones, bad, others = split_selection(enabled, depsgraph)
     if options.get("collection"):
         collection = bpy.data.collections.get(options["collection"])
         if collection is None:
@@ -767,7 +774,13 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
                                   empty_mode=options["empty_mode"],
                                   empty_axis=options["empty_axis"])
     expected = _expectations(scene)
-    notes = [f"skipped cone {text}" for text in bad]
+    notes = []
+    if len(bpy.data.scenes) > 1:
+        # Only the scene the file opens in is checked: say which, so that a wrong one is seen.
+        notes.append(f"checked only the active scene {scene.name!r} of {len(bpy.data.scenes)}")
+    if len(enabled) < len(objects):
+        notes.append(f"skipped {len(objects) - len(enabled)} objects disabled in viewports")
+    notes += [f"skipped cone {text}" for text in bad]
     if bpy.app.autoexec_fail:
         # Blender noticed Python in the file that would have run if scripts were trusted.
         notes.append(f"its Python was not run ({bpy.app.autoexec_fail_message[:80]})")

@@ -26,6 +26,7 @@ def is_marker(obj) -> bool:
     return obj.get(MARKER_TAG) == 1
 
 
+
 @dataclass
 class LineBatch:
     obj_name: str
@@ -121,7 +122,9 @@ def read_lines(objects, depsgraph, *, edge_mode="SEGMENT", empty_mode="RAY", emp
     """Line batches (one per object with lines) and the skipped counts by reason.
 
     objects: the candidate line sources (the caller leaves out the cones); objects that are
-    neither meshes nor empties, and the add-on's own markers, are ignored.
+    neither meshes nor empties, and the add-on's own markers, are ignored. An empty that
+    instances a collection is skipped and counted: it places other objects, it is no pointer,
+    and what it instances is not read.
     """
     if edge_mode not in EDGE_RANGES:
         raise ValueError(f"edge_mode must be one of {sorted(EDGE_RANGES)}, got {edge_mode!r}")
@@ -136,6 +139,9 @@ def read_lines(objects, depsgraph, *, edge_mode="SEGMENT", empty_mode="RAY", emp
             continue
         if obj.type == "MESH":
             batch = _mesh_batch(obj, depsgraph, edge_mode, evaluated, skipped)
+        elif obj.type == "EMPTY" and obj.instance_type == "COLLECTION" and obj.instance_collection:
+            skipped["collection instances (not expanded)"] += 1
+            continue
         elif obj.type == "EMPTY":
             batch = _empty_batch(obj, empty_mode, empty_axis, skipped)
         else:

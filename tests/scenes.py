@@ -108,3 +108,28 @@ def edit_mode(*objects, select_edges=None):
 def markers(collection="Cone Hits"):
     found = bpy.data.collections.get(collection)
     return [] if found is None else [obj for obj in found.objects if is_marker(obj)]
+
+
+def save(path, expected=None):
+    """Save the open file at path, with scene["cone_hits_expected"] = expected if given."""
+    if expected is not None:
+        import json
+
+        bpy.context.scene["cone_hits_expected"] = json.dumps(expected)
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+
+
+
+def add_collection_instance(name, collection, *, location=(0, 0, 0)):
+    """An empty instancing collection (Add › Collection Instance)."""
+    obj = add_empty(name, location=location)
+    obj.instance_type, obj.instance_collection = "COLLECTION", collection
+    bpy.context.view_layer.update()
+    return obj
+
+
+def move_to_collection(obj, collection):
+    """obj in collection only (a new collection that is in no scene: e.g. one to instance)."""
+    for old in list(obj.users_collection):
+        old.objects.unlink(obj)
+    collection.objects.link(obj)

@@ -20,6 +20,7 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MAKE_FILES = os.path.join(ROOT, "tests", "hostile", "make_files.py")
+MAKE_TRICKY_FILES = os.path.join(ROOT, "tests", "hostile", "make_tricky_files.py")
 CHECK_PY = os.path.join(ROOT, "addon", "check.py")
 ROW_KEYS = {"path", "status", "error", "cones", "lines", "hits", "raycast_hits",
             "max_deviation", "tolerance", "grazing", "mismatches"}
@@ -92,6 +93,16 @@ def files(cli, tmp_path_factory):
     built = cli.run_script(MAKE_FILES, str(folder / "files"), canary)
     assert built.returncode == 0, built.stdout + built.stderr
     return folder / "files", canary
+
+
+@pytest.fixture(scope="module")
+def tricky(cli, tmp_path_factory):
+    """The scenes of make_tricky_files.py, built by the invocation's own Blender."""
+    folder = tmp_path_factory.mktemp(f"tricky-{cli.name}")
+    built = cli.run_script(MAKE_TRICKY_FILES, str(folder))
+    assert built.returncode == 0, built.stdout + built.stderr
+    assert os.path.exists(folder / "two_scenes.blend"), built.stdout + built.stderr
+    return folder
 
 
 def _report(path):
@@ -613,6 +624,30 @@ def test_checker_processes_start_when_the_package_has_another_name(cli, files, t
     assert _report(elsewhere / "r.json")["files"][0]["hits"] == 8
 
 
+def test_objects_disabled_in_viewports_are_left_out_in_every_blender(cli, tricky, tmp_path):
+    """Not evaluated, they have no trustworthy matrix_world (4.x loads the identity, 3.4 the
+    saved one): the disabled pointer and the empty of the disabled collection are neither
+    lines nor cones, and the eye-hidden "Lines" is still checked."""
+    result = cli.run(tricky / "disabled.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert (row["status"], row["cones"], row["lines"], row["hits"]) == ("pass", 2, 4, 6)
+    assert "skipped 2 objects disabled in viewports" in result.stdout
+
+
+def test_collection_instances_are_not_lines_and_are_noted(cli, tricky, tmp_path):
+    result = cli.run(tricky / "instanced.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert (row["cones"], row["lines"], row["hits"]) == (2, 5, 8)
+    assert "skipped 1 collection instances (not expanded)" in result.stdout
+
+
+def test_a_file_with_several_scenes_names_the_one_checked(cli, tricky):
+    result = cli.run(tricky / "two_scenes.blend")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "pass (checked only the active scene 'Layout' of 2)" in result.stdout
+
 
 def test_a_folder_takes_regular_blend_files_of_any_case_and_reports_the_others(cli, files,
                                                                               tmp_path):
@@ -635,7 +670,6 @@ def test_a_folder_takes_regular_blend_files_of_any_case_and_reports_the_others(c
     # link.blend is UPPER.BLEND again: checked once, under its first name in the sorted list.
     assert [os.path.basename(r["path"]) for r in report["files"] if r["status"] == "pass"] == [
         "UPPER.BLEND"]
-
 
 
 def test_copies_onto_an_input_or_onto_each_other_refuse_the_run(cli, files, tmp_path):
@@ -668,7 +702,6 @@ def test_copies_onto_an_input_or_onto_each_other_refuse_the_run(cli, files, tmp_
     assert not out.exists()
 
 
-
 def test_report_paths_that_cannot_be_written_are_refused_before_the_run(cli, files, tmp_path):
     folder, _ = files
     (tmp_path / "a_file").write_text("")
@@ -682,7 +715,6 @@ def test_report_paths_that_cannot_be_written_are_refused_before_the_run(cli, fil
     # A folder that does not exist yet is made, as before (a job array's reports/part-K.json).
     made = cli.run(folder / "good.blend", "--json", tmp_path / "new" / "r.json")
     assert made.returncode == 0 and _report(tmp_path / "new" / "r.json")["files"]
-
 
 
 def test_a_report_that_fails_to_write_costs_neither_the_other_nor_a_traceback(cli, files,

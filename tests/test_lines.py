@@ -118,3 +118,13 @@ def test_an_object_with_cone_settings_is_still_a_line_source():
 def test_unknown_mode_is_a_value_error():
     with pytest.raises(ValueError, match="edge_mode"):
         lines(edge_mode="SEG")
+
+
+def test_a_collection_instance_is_no_line_and_is_counted():
+    rig = bpy.data.collections.new("Rig")
+    scenes.move_to_collection(scenes.add_cone("RigCone"), rig)
+    instance = scenes.add_collection_instance("Rig", rig, location=(0, 0, -5))
+    pointer = scenes.add_empty("Pointer")
+    batches, skipped = lines(instance, pointer)
+    assert [batch.obj_name for batch in batches] == ["Pointer"]
+    assert skipped == {"collection instances (not expanded)": 1}

@@ -1,0 +1,70 @@
+"""Build the scenes the batch checker once got wrong without a word: disabled objects, a
+collection instance, several scenes.
+
+    python tests/hostile/make_tricky_files.py OUT_DIR                           (a Python with bpy)
+    blender --background --factory-startup --python tests/hostile/make_tricky_files.py -- OUT_DIR
+
+Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"Cone": 6,
+"Spot": 2}, of which the pointer empty's ray makes 2 of the cone's):
+- disabled.blend: the pointer disabled in viewports, and a collection disabled in viewports
+  holding an empty whose ray would cross the cone; "Lines" hidden with the eye icon, which is
+  still checked. Expected {"Cone": 4, "Spot": 2}.
+- instanced.blend: plus an empty instancing a collection that holds another cone; the empty,
+  at (0.2, 0, -5), would cross the cone twice as a ray along +Z. Expected as good.blend.
+- two_scenes.blend: good.blend's scene "Layout", active, and an empty scene "Edit".
+"""
+
+import os
+import sys
+
+import bpy
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, ROOT)  # a Blender binary does not put the repository on its import path
+
+from tests import scenes  # noqa: E402
+from tests.hostile.make_files import EXPECTED, scene_with_cones  # noqa: E402
+
+
+def disabled(out):
+    scene = scene_with_cones()
+    off = bpy.data.collections.new("Off")
+    scene.collection.children.link(off)
+    stray = scenes.add_empty("Stray", location=(0.2, 0, -5))
+    scenes.move_to_collection(stray, off)
+    # Evaluated first, as a user's scene is: 3.4 then keeps the matrices it saves.
+    bpy.context.view_layer.update()
+    bpy.data.objects["Pointer"].hide_viewport = True
+    off.hide_viewport = True
+    bpy.data.objects["Lines"].hide_set(True)
+    scenes.save(os.path.join(out, "disabled.blend"), {**EXPECTED, "Cone": 4})
+
+
+def instanced(out):
+    scene_with_cones()
+    rig = bpy.data.collections.new("Rig")
+    scenes.move_to_collection(scenes.add_cone("RigCone", location=(0, 0, 5)), rig)
+    scenes.add_collection_instance("RigInstance", rig, location=(0.2, 0, -5))
+    scenes.save(os.path.join(out, "instanced.blend"), EXPECTED)
+
+
+def two_scenes(out):
+    layout = scene_with_cones()
+    layout.name = "Layout"
+    bpy.data.scenes.new("Edit")
+    bpy.context.window.scene = layout
+    scenes.save(os.path.join(out, "two_scenes.blend"), EXPECTED)
+
+
+
+def main(out):
+    os.makedirs(out, exist_ok=True)
+    for build in (disabled, instanced, two_scenes):
+        build(out)
+
+
+if __name__ == "__main__":
+    args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+    main(*args)
+    sys.stdout.flush()
+    os._exit(0)
