@@ -11,10 +11,13 @@ Per file, in its active scene: the cones are the objects addon.cones.read_cone a
 cones, spots, cone empties, marked objects); the line sources are all other meshes and empties
 of the view layer (or only those in --collection), read as the operator reads them (the same
 split_selection / read_lines / solve code). Objects disabled in viewports are left out (they
-are not evaluated); so are collection instances, which are not expanded; each is a note. The
-analytic hits are compared with Blender's mesh raycast through addon.raycast.verify_pairs (its
-faceting-aware tolerance, times --tolerance-scale; spots and cone empties against a proxy of
---proxy-sides sides), and their counts per cone with the scene's stored expectations, if any:
+are not evaluated); so are collection instances, which are not expanded; each is a note. A file
+with linked libraries that cannot be found is an error. Objects are named by Object.name_full
+(a linked one carries its library: "Cone [lib.blend]"), in the counts and expectations too.
+The analytic hits are compared with Blender's mesh raycast through addon.raycast.verify_pairs
+(its faceting-aware tolerance, times --tolerance-scale; spots and cone empties against a proxy
+of --proxy-sides sides), and their counts per cone with the scene's stored expectations, if
+any:
 
     scene["cone_hits_expected"] = '{"<cone object name>": <hit count>, ...}'   (a JSON string)
 
@@ -755,6 +758,7 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     from .raycast import verify_pairs
     from .solve import solve
 
+    _refuse_missing_links(bpy)
     scene = bpy.context.scene
     depsgraph = bpy.context.evaluated_depsgraph_get()
     objects = list(bpy.context.view_layer.objects)
@@ -768,8 +772,8 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
         collection = bpy.data.collections.get(options["collection"])
         if collection is None:
             raise CheckError(f"no collection named {options['collection']!r}")
-        members = {obj.name for obj in collection.all_objects}
-        others = [obj for obj in others if obj.name in members]
+        members = {obj.name_full for obj in collection.all_objects}
+        others = [obj for obj in others if obj.name_full in members]
     batches, skipped = read_lines(others, depsgraph, edge_mode=options["edge_mode"],
                                   empty_mode=options["empty_mode"],
                                   empty_axis=options["empty_axis"])
@@ -811,6 +815,25 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     if markers_path:
         _save_copy(bpy, path, markers_path, scene, hits=(table, cones, batches),
                    marker_type=options["marker_type"])
+
+
+def _refuse_missing_links(bpy):
+    """A file whose linked libraries (or objects in them) cannot be loaded has placeholders
+    in their place: an error, since what it shows is not the scene."""
+    from .lines import library_missing
+
+    libraries = []
+    for library in bpy.data.libraries:
+        if library_missing(library):
+            where = bpy.path.abspath(library.filepath, library=library.parent)
+            libraries.append(library.filepath + (f" ({os.path.normpath(where)})"
+                                                 if where != library.filepath else ""))
+    if libraries:
+        raise CheckError("linked librar" + ("y" if len(libraries) == 1 else "ies")
+                         + " not found: " + ", ".join(libraries))
+    objects = [obj.name_full for obj in bpy.data.objects if getattr(obj, "is_missing", False)]
+    if objects:
+        raise CheckError("linked objects missing from their libraries: " + ", ".join(objects))
 
 
 def _expectations(scene):

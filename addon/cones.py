@@ -11,12 +11,12 @@ means "a cone that cannot be used" (flat spot, singular transform), to be report
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .conefit import MAX_VERTICES, BadCone, NotACone, fit_cone
-from .lines import is_marker, vertices_and_edges
+from .lines import is_marker, is_placeholder, vertices_and_edges
 from .solver import Cone
 
 __all__ = ("BadCone", "NotACone", "SceneCone", "mesh_arrays", "read_cone", "selection_sources",
@@ -30,13 +30,15 @@ SINGULAR = 1e-9
 
 @dataclass
 class SceneCone:
-    obj_name: str
+    obj_name: str  # Object.name_full: a linked object may have a local one's name
     source: str  # 'MESH' | 'SPOT' | 'EMPTY' | 'MARKED'
     cone: Cone  # in the object's local space
     matrix_world: np.ndarray  # (4, 4) float64
     sides: int | None  # polygon sides of a mesh cone; None for analytic cones
     radius: float | None  # local base radius; None when infinite
     summary: str  # what the panel shows
+    # The object itself, for whatever needs more than its numbers (the raycast of its mesh).
+    obj: object = field(default=None, repr=False, compare=False)
 
 
 def _degrees(angle):
@@ -170,7 +172,7 @@ def read_cone(obj, depsgraph=None) -> SceneCone:
     else:
         kind = f"{obj.data.type.lower()} light" if obj.type == "LIGHT" else obj.type.lower()
         raise NotACone(f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}")
-    return SceneCone(obj.name, source, cone, _matrix(obj), sides, radius, summary)
+    return SceneCone(obj.name_full, source, cone, _matrix(obj), sides, radius, summary, obj)
 
 
 def selection_sources(context):
@@ -181,19 +183,20 @@ def selection_sources(context):
 
 
 def split_selection(objects, depsgraph):
-    """(cones, unusable cones as 'name: reason', the other objects), markers left out.
+    """(cones, unusable cones as 'name: reason', the other objects), markers and placeholders of
+    missing linked data left out.
 
     An unusable cone (BadCone: a flat spot, a zero-size cone empty, a singular transform) is
     neither a cone nor a line source.
     """
     cones, bad, others = [], [], []
     for obj in objects:
-        if is_marker(obj):
+        if is_marker(obj) or is_placeholder(obj):
             continue
         try:
             cones.append(read_cone(obj, depsgraph))
         except BadCone as exc:
-            bad.append(f"{obj.name}: {exc}")
+            bad.append(f"{obj.name_full}: {exc}")
         except NotACone:
             others.append(obj)
     return cones, bad, others

@@ -6,6 +6,7 @@ axis. Markers this add-on made (tagged obj["cone_hits_marker"]) are never line s
 """
 
 import math
+import os
 from collections import Counter
 from dataclasses import dataclass
 
@@ -26,10 +27,30 @@ def is_marker(obj) -> bool:
     return obj.get(MARKER_TAG) == 1
 
 
+def library_missing(library) -> bool:
+    """Whether a linked library's file could not be loaded."""
+    missing = getattr(library, "is_missing", None)
+    if missing is not None:
+        return missing
+    # Blender 3.4 has no ID.is_missing: look for the file (a relative path is relative to the
+    # file that links the library, the main file or a parent library).
+    import bpy
+
+    return not os.path.isfile(bpy.path.abspath(library.filepath, library=library.parent))
+
+
+def is_placeholder(obj) -> bool:
+    """Whether obj only stands in for linked data that could not be loaded: Blender makes an
+    empty at the origin of each, which must be neither a cone nor a line."""
+    missing = getattr(obj, "is_missing", None)
+    if missing is not None:
+        return missing
+    return obj.library is not None and library_missing(obj.library)
+
 
 @dataclass
 class LineBatch:
-    obj_name: str
+    obj_name: str  # Object.name_full: a linked object may have a local one's name
     origins: np.ndarray  # (N, 3) float64, world
     directions: np.ndarray  # (N, 3) float64, world
     t_min: np.ndarray  # (N,)
@@ -98,7 +119,7 @@ def _mesh_batch(obj, depsgraph, edge_mode, evaluated, skipped):
         origins, directions, index = origins[keep], directions[keep], index[keep]
     t_min, t_max = EDGE_RANGES[edge_mode]
     n = len(origins)
-    return LineBatch(obj.name, origins, directions, np.full(n, t_min), np.full(n, t_max),
+    return LineBatch(obj.name_full, origins, directions, np.full(n, t_min), np.full(n, t_max),
                      index.astype(np.int64))
 
 
@@ -113,7 +134,7 @@ def _empty_batch(obj, empty_mode, empty_axis, skipped):
         skipped["zero-scale empties"] += 1
         return None
     t_min, t_max = EMPTY_RANGES[empty_mode]
-    return LineBatch(obj.name, origin[None, :], direction[None, :], np.array([t_min]),
+    return LineBatch(obj.name_full, origin[None, :], direction[None, :], np.array([t_min]),
                      np.array([t_max]), np.array([-1], dtype=np.int64))
 
 
@@ -122,9 +143,9 @@ def read_lines(objects, depsgraph, *, edge_mode="SEGMENT", empty_mode="RAY", emp
     """Line batches (one per object with lines) and the skipped counts by reason.
 
     objects: the candidate line sources (the caller leaves out the cones); objects that are
-    neither meshes nor empties, and the add-on's own markers, are ignored. An empty that
-    instances a collection is skipped and counted: it places other objects, it is no pointer,
-    and what it instances is not read.
+    neither meshes nor empties, the add-on's own markers and placeholders of missing linked
+    data are ignored. An empty that instances a collection is skipped and counted: it places
+    other objects, it is no pointer, and what it instances is not read.
     """
     if edge_mode not in EDGE_RANGES:
         raise ValueError(f"edge_mode must be one of {sorted(EDGE_RANGES)}, got {edge_mode!r}")
@@ -135,7 +156,7 @@ def read_lines(objects, depsgraph, *, edge_mode="SEGMENT", empty_mode="RAY", emp
     skipped = Counter()
     batches = []
     for obj in objects:
-        if is_marker(obj):
+        if is_marker(obj) or is_placeholder(obj):
             continue
         if obj.type == "MESH":
             batch = _mesh_batch(obj, depsgraph, edge_mode, evaluated, skipped)

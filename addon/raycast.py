@@ -455,14 +455,12 @@ def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256
     """Raycast check of every (SceneCone, LineBatch) pair; hits: addon.solve's HitTable for them
     (computed here when None). Mesh cones are cast against their own evaluated mesh, the others
     against a proxy of proxy_sides sides."""
-    import bpy
-
     table = solve(cones, batches) if hits is None else hits
     results = []
     for ci, sc in enumerate(cones):
         locals_ = [to_local(sc.matrix_world, b.origins, b.directions) for b in batches]
         if sc.source == "MESH":
-            caster = Caster.from_object(bpy.data.objects[sc.obj_name], depsgraph)
+            caster = Caster.from_object(sc.obj, depsgraph)
             sides = sc.sides
         else:
             sides = proxy_sides

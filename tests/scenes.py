@@ -119,6 +119,15 @@ def save(path, expected=None):
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
 
 
+def link_objects(library, *names):
+    """Link these objects from the .blend file library into the scene; returns them."""
+    with bpy.data.libraries.load(str(library), link=True, relative=True) as (_, into):
+        into.objects = list(names)
+    for obj in into.objects:
+        link(obj)
+    bpy.context.view_layer.update()
+    return into.objects
+
 
 def add_collection_instance(name, collection, *, location=(0, 0, 0)):
     """An empty instancing collection (Add › Collection Instance)."""

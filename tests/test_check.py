@@ -101,7 +101,7 @@ def tricky(cli, tmp_path_factory):
     folder = tmp_path_factory.mktemp(f"tricky-{cli.name}")
     built = cli.run_script(MAKE_TRICKY_FILES, str(folder))
     assert built.returncode == 0, built.stdout + built.stderr
-    assert os.path.exists(folder / "two_scenes.blend"), built.stdout + built.stderr
+    assert os.path.exists(folder / "name_clash.blend"), built.stdout + built.stderr
     return folder
 
 
@@ -633,6 +633,35 @@ def test_objects_disabled_in_viewports_are_left_out_in_every_blender(cli, tricky
     row = _report(tmp_path / "r.json")["files"][0]
     assert (row["status"], row["cones"], row["lines"], row["hits"]) == ("pass", 2, 4, 6)
     assert "skipped 2 objects disabled in viewports" in result.stdout
+
+
+def test_a_missing_linked_library_is_an_error_naming_it(cli, files, tricky, tmp_path):
+    folder, _ = files
+    result = cli.run(tricky / "missing_library.blend", folder / "good.blend", "--json",
+                     tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    rows = _rows(_report(tmp_path / "r.json"))
+    assert rows["good.blend"]["status"] == "pass"
+    error = rows["missing_library.blend"]["error"]
+    assert error.startswith("linked library not found: //gone/props.blend ("), error
+    assert os.path.normpath(tricky / "gone" / "props.blend") in error
+
+
+def test_a_linked_object_named_like_a_local_one_is_raycast_and_counted_as_itself(
+        cli, tricky, tmp_path):
+    """The expectations name the linked cone "Cone [asset_lib.blend]" (Object.name_full)."""
+    result = cli.run(tricky / "name_clash.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert (row["status"], row["cones"], row["hits"], row["raycast_hits"]) == ("pass", 2, 4, 4)
+    # Both cones are held to their own meshes: the 64-gon of radius 2, the 32-gon of radius 1.
+    failing = cli.run(tricky / "name_clash.blend", "--tolerance-scale", "1e-6", "--json",
+                      tmp_path / "tight.json")
+    assert failing.returncode == 1
+    raycast = [m for m in _report(tmp_path / "tight.json")["files"][0]["mismatches"]
+               if m["check"] == "raycast"]
+    assert sorted((m["cone"], m["sides"]) for m in raycast) == [
+        ("Cone", 32), ("Cone [asset_lib.blend]", 64)]
 
 
 def test_collection_instances_are_not_lines_and_are_noted(cli, tricky, tmp_path):

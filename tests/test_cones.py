@@ -3,6 +3,7 @@ lights, cone empties and marked objects, and the objects that are not (usable) c
 
 import itertools
 import math
+import os
 
 import numpy as np
 import pytest
@@ -200,3 +201,24 @@ def test_other_object_types_are_not_cones():
         read_cone(light, depsgraph())
     with pytest.raises(NotACone, match="an empty"):
         read_cone(scenes.add_empty(), depsgraph())
+
+
+def test_placeholders_of_a_missing_library_are_neither_cones_nor_lines(tmp_path):
+    """Blender puts an empty at the origin for each object it could not load."""
+    from addon.cones import split_selection
+
+    library = tmp_path / "lib.blend"
+    scenes.add_cone("Linked Cone")
+    scenes.add_empty("Linked Pointer")
+    scenes.save(library)
+    scenes.reset()
+    scenes.add_cone("Local Cone")
+    scenes.link_objects(library, "Linked Cone", "Linked Pointer")
+    scenes.save(tmp_path / "shot.blend")
+    os.remove(library)
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "shot.blend"), load_ui=False,
+                             use_scripts=False)
+    objects = list(bpy.context.view_layer.objects)
+    assert len(objects) == 3 and sum(obj.type == "EMPTY" for obj in objects) == 2
+    cones, bad, others = split_selection(objects, bpy.context.evaluated_depsgraph_get())
+    assert ([c.obj_name for c in cones], bad, others) == (["Local Cone"], [], [])

@@ -331,3 +331,23 @@ def test_verify_skips_unusable_cones_and_markers_as_line_sources():
                                  empty_axis="X")
         assert [(r.cone, r.source) for r in results] == [("Cone", "Edges")]
         assert all(r.ok for r in results)
+
+
+def test_verify_casts_a_linked_cone_against_its_own_mesh_beside_a_local_namesake(tmp_path):
+    """The Verify button's path: a linked "Cone" and a local "Cone" are two cones, each cast
+    against its own mesh (by name alone both would be one of them)."""
+    from tests import scenes
+
+    library = tmp_path / "asset_lib.blend"
+    with scenes.add_on_registered():
+        scenes.reset()
+        scenes.add_cone("Cone", vertices=64, radius1=2, depth=3)
+        scenes.save(library)
+        scenes.reset()
+        local = scenes.add_cone("Cone", location=(5, 0, 0))
+        (linked,) = scenes.link_objects(library, "Cone")
+        edges = scenes.add_edges("Beam", [(-3, 0, 0)], [(8, 0, 0)])
+        results = raycast.verify([local, linked, edges])
+        assert sorted((r.cone, r.sides, r.matched) for r in results) == [
+            ("Cone", 32, 2), ("Cone [asset_lib.blend]", 64, 2)]
+        assert all(r.ok for r in results)

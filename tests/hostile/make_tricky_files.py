@@ -1,5 +1,6 @@
 """Build the scenes the batch checker once got wrong without a word: disabled objects, a
-collection instance, several scenes.
+missing library, a name shared by a local and a linked object, a collection instance, several
+scenes.
 
     python tests/hostile/make_tricky_files.py OUT_DIR                           (a Python with bpy)
     blender --background --factory-startup --python tests/hostile/make_tricky_files.py -- OUT_DIR
@@ -12,8 +13,14 @@ Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"C
 - instanced.blend: plus an empty instancing a collection that holds another cone; the empty,
   at (0.2, 0, -5), would cross the cone twice as a ray along +Z. Expected as good.blend.
 - two_scenes.blend: good.blend's scene "Layout", active, and an empty scene "Edit".
+- name_clash.blend: a local "Cone" at (5, 0, 0) and a linked "Cone" (64 sides, radius 2,
+  depth 3, at the origin) from lib/asset_lib.blend, and "Beam", one edge along x at z = 0
+  crossing both twice. Expected {"Cone": 2, "Cone [asset_lib.blend]": 2}.
+- missing_library.blend: good.blend's scene plus an empty linked from gone/props.blend, which
+  is deleted after saving.
 """
 
+import math
 import os
 import sys
 
@@ -56,10 +63,35 @@ def two_scenes(out):
     scenes.save(os.path.join(out, "two_scenes.blend"), EXPECTED)
 
 
+def name_clash(out):
+    library = os.path.join(out, "lib", "asset_lib.blend")
+    os.makedirs(os.path.dirname(library), exist_ok=True)
+    scenes.reset()
+    scenes.add_cone("Cone", vertices=64, radius1=2, depth=3)
+    scenes.save(library)
+    scenes.reset()
+    scenes.add_cone("Cone", location=(5, 0, 0))
+    scenes.link_objects(library, "Cone")
+    scenes.add_edges("Beam", [(-3, 0, 0)], [(8, 0, 0)])
+    scenes.save(os.path.join(out, "name_clash.blend"),
+                {"Cone": 2, "Cone [asset_lib.blend]": 2})
+
+
+def missing_library(out):
+    library = os.path.join(out, "gone", "props.blend")
+    os.makedirs(os.path.dirname(library), exist_ok=True)
+    scenes.reset()
+    scenes.add_empty("Prop", location=(0.3, 0, 3), rotation=(math.pi, 0, 0))
+    scenes.save(library)
+    scene_with_cones()
+    scenes.link_objects(library, "Prop")
+    scenes.save(os.path.join(out, "missing_library.blend"), {**EXPECTED, "Cone": 8})
+    os.remove(library)
+
 
 def main(out):
     os.makedirs(out, exist_ok=True)
-    for build in (disabled, instanced, two_scenes):
+    for build in (disabled, instanced, two_scenes, name_clash, missing_library):
         build(out)
 
 
