@@ -10,10 +10,14 @@ passes, 1 when any fails, 2 when any is an error (an error outranks a fail; bad 
 Per file, in its active scene: the cones are the objects addon.cones.read_cone accepts (mesh
 cones, spots, cone empties, marked objects); the line sources are all other meshes and empties
 of the view layer (or only those in --collection), read as the operator reads them (the same
-split_selection / read_lines / solve code). The analytic hits are compared with Blender's mesh
-raycast through addon.raycast.verify_pairs (its faceting-aware tolerance, times
---tolerance-scale; spots and cone empties against a proxy of --proxy-sides sides), and their
-counts per cone with the scene's stored expectations, if any:
+split_selection / read_lines / solve code). Objects disabled in viewports are left out (they
+are not evaluated); so are collection instances, which are not expanded; each is a note. A file
+with linked libraries that cannot be found is an error. Objects are named by Object.name_full
+(a linked one carries its library: "Cone [lib.blend]"), in the counts and expectations too.
+The analytic hits are compared with Blender's mesh raycast through addon.raycast.verify_pairs
+(its faceting-aware tolerance, times --tolerance-scale; spots and cone empties against a proxy
+of --proxy-sides sides), and their counts per cone with the scene's stored expectations, if
+any:
 
     scene["cone_hits_expected"] = '{"<cone object name>": <hit count>, ...}'   (a JSON string)
 
@@ -26,7 +30,9 @@ Files are never modified. Copies, each written with save_as_mainfile(copy=True):
 - --write-expectations: the scene with scene["cone_hits_expected"] set to the counts just found,
   at <file>.expected.blend beside the original, or at OUTPUT_DIR/<path> with --output-dir;
 where <path> is the file's path relative to the deepest folder holding all the files checked
-(before sharding, so shards agree). A copy that would land on its original is an error.
+(before sharding, so shards agree). A copy or report that would land on any file checked, or
+two that would land on one file, refuse the run before anything is checked (exit code 2), as do
+report paths that cannot be written.
 
 Safety. Every file is opened in a separate checker process (--jobs of them, each checks many
 files in turn; --isolate: a fresh process per file) with
@@ -34,7 +40,9 @@ open_mainfile(load_ui=False, use_scripts=False), after switching the auto-run pr
 and Blender workers start with --factory-startup --disable-autoexec: no text block, driver or
 other Python stored in a file runs, whatever the user's preferences say. If a process crashes
 or exceeds --timeout (default 600 s), only the file it was on becomes an error row; the others
-go on. Missing, unreadable, truncated and non-.blend files are error rows with the reason.
+go on. Missing, unreadable, truncated and non-.blend files, broken symbolic links and
+FIFOs or devices are error rows with the reason. In folders, names ending in .blend in any
+case are taken (not .blend1 backups).
 
 Scale. --shard K/N checks every N-th file of the sorted list starting at the K-th (1 <= K <= N),
 so N independent jobs (a Slurm array, Flamenco, Deadline) split any file list the same way;
@@ -66,6 +74,7 @@ import contextlib  # noqa: E402
 import json  # noqa: E402
 import selectors  # noqa: E402
 import signal  # noqa: E402
+import stat  # noqa: E402
 import subprocess  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -98,7 +107,7 @@ a fail; usage errors are 2 too). Files are opened with their scripts disabled an
 modified, in Blender processes apart from this one: a crash costs only the file it was on."""
 
 HELP_EPILOG = """\
-copies (never over the original):
+copies (never over a file checked, nor over each other):
   --save-markers DIR      DIR/<path> with the markers in collection "Cone Hits"
   --write-expectations    <file>.expected.blend, or OUTPUT_DIR/<path> with --output-dir
   <path>: the file's path below the deepest folder that holds all the files checked.
@@ -250,20 +259,39 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict]]:
-    """(the .blend files, error rows for arguments that are neither a file nor a folder)."""
+    """(the .blend files, error rows for the arguments and folder entries that are not)."""
     files, errors = [], []
     for argument in arguments:
         if os.path.isdir(argument):
             for folder, subfolders, names in os.walk(argument):
                 subfolders.sort()
-                files += [os.path.join(folder, n) for n in sorted(names) if n.endswith(".blend")]
+                # Any case (SCENE.BLEND from a Windows share), but not the .blend1 backups.
+                for name in sorted(n for n in names if n.lower().endswith(".blend")):
+                    _take(os.path.join(folder, name), files, errors)
                 if not recursive:
                     break
-        elif os.path.isfile(argument):
-            files.append(argument)
+        elif os.path.lexists(argument):
+            _take(argument, files, errors)
         else:
             errors.append(report.error_row(argument, "no such file or folder"))
     return files, errors
+
+
+def _take(path: str, files: list[str], errors: list[dict]) -> None:
+    """path into files if it is a regular file (or a link to one), else an error row: opening
+    a FIFO or a device would block its checker process until the timeout."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        errors.append(report.error_row(path, "broken symbolic link"))
+        return
+    except OSError as exc:
+        errors.append(report.error_row(path, f"cannot be read ({exc.strerror})"))
+        return
+    if stat.S_ISREG(mode):
+        files.append(path)
+    else:
+        errors.append(report.error_row(path, "not a regular file"))
 
 
 def _unique_sorted(files: list[str]) -> list[str]:
@@ -304,10 +332,18 @@ def _check(args) -> int:
         build_parser().error("no files given")
     if args.output_dir and not args.write_expectations:
         build_parser().error("--output-dir is where --write-expectations writes: give both")
+    problem = _report_path_problem(args)
+    if problem:
+        return _refuse(problem)
     started = time.monotonic()
     files, missing = _expand(args.files, args.recursive)
     files = _unique_sorted(files)
     copies = _copy_paths(files, args)
+    # Before any file is opened: a copy written over a file that another checker process is
+    # reading, or two copies over each other, would silently corrupt the run.
+    problem = _output_collision(files, copies, args)
+    if problem:
+        return _refuse(problem)
     # Missing paths are part of the list too: a shard owns them and reports them once.
     items = sorted([(os.path.abspath(p), p, None) for p in files]
                    + [(os.path.abspath(r["path"]), r["path"], r) for r in missing],
@@ -321,8 +357,7 @@ def _check(args) -> int:
         if not items:
             # More shards than files: this one has nothing to do, which is not a failure.
             print(f"shard {k}/{n}: no files in this slice", file=sys.stderr)
-            _write_reports(args, [])
-            return 0
+            return 0 if _write_reports(args, []) else 2
     rows: list[dict | None] = [row for _, _, row in items]
     tasks = collections.deque(
         {"index": i, "path": os.path.abspath(path), "display": path, **copies.get(path, {})}
@@ -362,22 +397,99 @@ def _check(args) -> int:
         # Whatever went wrong above (even printing a row), the finished rows are reported.
         rows = [row if row is not None else report.error_row(
             items[i][1], "not checked: the checker failed") for i, row in enumerate(rows)]
-        _write_reports(args, rows)
-    return report.exit_code(rows)
+        written = _write_reports(args, rows)
+    return max(report.exit_code(rows), 0 if written else 2)
 
 
 def _raise_interrupted(signum, frame):
     raise Interrupted
 
 
-def _write_reports(args, rows):
-    if args.json:
-        report.write_json(args.json, rows)
-    if args.junit:
-        report.write_junit(args.junit, rows)
+def _refuse(message: str) -> int:
+    """A usage error found before checking anything: one line, exit code 2."""
+    print(f"{_prog()}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _report_path_problem(args) -> str | None:
+    """Why --json or --junit could not be written, found before the run rather than after it.
+
+    A missing folder is fine when it can be made (the report writer creates it, as a job
+    array's first task writing reports/part-1.json expects): the nearest existing one counts.
+    """
+    for flag, path in (("--json", args.json), ("--junit", args.junit)):
+        if path is None:
+            continue
+        if os.path.isdir(path):
+            return f"{flag} {path}: is a folder, not a file"
+        folder = os.path.dirname(os.path.abspath(path))
+        while not os.path.lexists(folder):
+            folder = os.path.dirname(folder)
+        if not os.path.isdir(folder):
+            return f"{flag} {path}: {folder} is not a folder"
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return f"{flag} {path}: cannot write in {folder} (permission denied)"
+    return None
+
+
+def _identity(path: str):
+    """What writing to path would replace: the file there if any (so that a hard link or a
+    symbolic link to an input is that input), else the path with its links resolved."""
+    real = os.path.realpath(path)
+    try:
+        info = os.stat(real)
+    except OSError:
+        return real
+    return info.st_dev, info.st_ino
+
+
+def _output_collision(files: list[str], copies: dict, args) -> str | None:
+    """Why the outputs (copies and reports) cannot all be written: one would replace an input,
+    or two would be written to the same file. All files count, not only this shard's: the
+    other shards read theirs at the same time."""
+    inputs = {_identity(path): path for path in files}
+    outputs = [("--json", args.json), ("--junit", args.junit)]
+    for path, targets in copies.items():
+        for kind, flag in (("markers", "--save-markers"),
+                           ("expectations", "--write-expectations")):
+            if targets[kind]:
+                outputs.append((f"the {flag} copy of {path}", targets[kind]))
+    written = {}
+    for what, target in outputs:
+        if target is None:
+            continue
+        key = _identity(target)
+        if key in inputs:
+            return (f"{what} would overwrite the input {inputs[key]}; nothing was checked "
+                    "(write the copies elsewhere: --save-markers DIR, --output-dir DIR)")
+        if key in written:
+            return (f"{what} and {written[key]} would both be written to {target}; nothing "
+                    "was checked")
+        written[key] = what
+    return None
+
+
+def _write_reports(args, rows) -> bool:
+    """Write --json and --junit; one that fails is a one-line error and does not stop the
+    other (returns whether both were written)."""
+    ok = True
+    for path, write, what in ((args.json, report.write_json, "JSON report"),
+                              (args.junit, report.write_junit, "JUnit XML")):
+        if not path:
+            continue
+        try:
+            write(path, rows)
+        except OSError as exc:
+            print(f"{_prog()}: error: could not write the {what} to {path}: "
+                  f"{exc.strerror or exc}", file=sys.stderr)
+            ok = False
+    return ok
 
 
 def _merge(args) -> int:
+    problem = _report_path_problem(args)
+    if problem:
+        return _refuse(problem)
     rows = []
     for path in args.reports:
         try:
@@ -388,8 +500,8 @@ def _merge(args) -> int:
     for row in rows:
         table.row(row)
     table.summary(rows)
-    _write_reports(args, rows)
-    return report.exit_code(rows)
+    written = _write_reports(args, rows)
+    return max(report.exit_code(rows), 0 if written else 2)
 
 
 def _worker_command(options: dict) -> tuple[list[str], dict]:
@@ -646,20 +758,33 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     from .raycast import verify_pairs
     from .solve import solve
 
+    _refuse_missing_links(bpy)
     scene = bpy.context.scene
     depsgraph = bpy.context.evaluated_depsgraph_get()
-    cones, bad, others = split_selection(list(bpy.context.view_layer.objects), depsgraph)
+    objects = list(bpy.context.view_layer.objects)
+    # Objects disabled in viewports (their monitor icon or their collection's) are not in the
+    # depsgraph: their matrix_world is not evaluated (the identity after loading in 4.x, the
+    # saved one in 3.4), so they are left out, alike in every version. Hidden ones (the eye
+    # icon) are evaluated and checked.
+    enabled = [obj for obj in objects if obj.evaluated_get(depsgraph) != obj]
+    cones, bad, others = split_selection(enabled, depsgraph)
     if options.get("collection"):
         collection = bpy.data.collections.get(options["collection"])
         if collection is None:
             raise CheckError(f"no collection named {options['collection']!r}")
-        members = {obj.name for obj in collection.all_objects}
-        others = [obj for obj in others if obj.name in members]
+        members = {obj.name_full for obj in collection.all_objects}
+        others = [obj for obj in others if obj.name_full in members]
     batches, skipped = read_lines(others, depsgraph, edge_mode=options["edge_mode"],
                                   empty_mode=options["empty_mode"],
                                   empty_axis=options["empty_axis"])
     expected = _expectations(scene)
-    notes = [f"skipped cone {text}" for text in bad]
+    notes = []
+    if len(bpy.data.scenes) > 1:
+        # Only the scene the file opens in is checked: say which, so that a wrong one is seen.
+        notes.append(f"checked only the active scene {scene.name!r} of {len(bpy.data.scenes)}")
+    if len(enabled) < len(objects):
+        notes.append(f"skipped {len(objects) - len(enabled)} objects disabled in viewports")
+    notes += [f"skipped cone {text}" for text in bad]
     if bpy.app.autoexec_fail:
         # Blender noticed Python in the file that would have run if scripts were trusted.
         notes.append(f"its Python was not run ({bpy.app.autoexec_fail_message[:80]})")
@@ -690,6 +815,25 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     if markers_path:
         _save_copy(bpy, path, markers_path, scene, hits=(table, cones, batches),
                    marker_type=options["marker_type"])
+
+
+def _refuse_missing_links(bpy):
+    """A file whose linked libraries (or objects in them) cannot be loaded has placeholders
+    in their place: an error, since what it shows is not the scene."""
+    from .lines import library_missing
+
+    libraries = []
+    for library in bpy.data.libraries:
+        if library_missing(library):
+            where = bpy.path.abspath(library.filepath, library=library.parent)
+            libraries.append(library.filepath + (f" ({os.path.normpath(where)})"
+                                                 if where != library.filepath else ""))
+    if libraries:
+        raise CheckError("linked librar" + ("y" if len(libraries) == 1 else "ies")
+                         + " not found: " + ", ".join(libraries))
+    objects = [obj.name_full for obj in bpy.data.objects if getattr(obj, "is_missing", False)]
+    if objects:
+        raise CheckError("linked objects missing from their libraries: " + ", ".join(objects))
 
 
 def _expectations(scene):

@@ -20,6 +20,7 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MAKE_FILES = os.path.join(ROOT, "tests", "hostile", "make_files.py")
+MAKE_TRICKY_FILES = os.path.join(ROOT, "tests", "hostile", "make_tricky_files.py")
 CHECK_PY = os.path.join(ROOT, "addon", "check.py")
 ROW_KEYS = {"path", "status", "error", "cones", "lines", "hits", "raycast_hits",
             "max_deviation", "tolerance", "grazing", "mismatches"}
@@ -92,6 +93,16 @@ def files(cli, tmp_path_factory):
     built = cli.run_script(MAKE_FILES, str(folder / "files"), canary)
     assert built.returncode == 0, built.stdout + built.stderr
     return folder / "files", canary
+
+
+@pytest.fixture(scope="module")
+def tricky(cli, tmp_path_factory):
+    """The scenes of make_tricky_files.py, built by the invocation's own Blender."""
+    folder = tmp_path_factory.mktemp(f"tricky-{cli.name}")
+    built = cli.run_script(MAKE_TRICKY_FILES, str(folder))
+    assert built.returncode == 0, built.stdout + built.stderr
+    assert os.path.exists(folder / "name_clash.blend"), built.stdout + built.stderr
+    return folder
 
 
 def _report(path):
@@ -611,3 +622,142 @@ def test_checker_processes_start_when_the_package_has_another_name(cli, files, t
                             text=True, timeout=TIMEOUT)
     assert result.returncode == 0, result.stdout + result.stderr
     assert _report(elsewhere / "r.json")["files"][0]["hits"] == 8
+
+
+def test_objects_disabled_in_viewports_are_left_out_in_every_blender(cli, tricky, tmp_path):
+    """Not evaluated, they have no trustworthy matrix_world (4.x loads the identity, 3.4 the
+    saved one): the disabled pointer and the empty of the disabled collection are neither
+    lines nor cones, and the eye-hidden "Lines" is still checked."""
+    result = cli.run(tricky / "disabled.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert (row["status"], row["cones"], row["lines"], row["hits"]) == ("pass", 2, 4, 6)
+    assert "skipped 2 objects disabled in viewports" in result.stdout
+
+
+def test_a_missing_linked_library_is_an_error_naming_it(cli, files, tricky, tmp_path):
+    folder, _ = files
+    result = cli.run(tricky / "missing_library.blend", folder / "good.blend", "--json",
+                     tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    rows = _rows(_report(tmp_path / "r.json"))
+    assert rows["good.blend"]["status"] == "pass"
+    error = rows["missing_library.blend"]["error"]
+    assert error.startswith("linked library not found: //gone/props.blend ("), error
+    assert os.path.normpath(tricky / "gone" / "props.blend") in error
+
+
+def test_a_linked_object_named_like_a_local_one_is_raycast_and_counted_as_itself(
+        cli, tricky, tmp_path):
+    """The expectations name the linked cone "Cone [asset_lib.blend]" (Object.name_full)."""
+    result = cli.run(tricky / "name_clash.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert (row["status"], row["cones"], row["hits"], row["raycast_hits"]) == ("pass", 2, 4, 4)
+    # Both cones are held to their own meshes: the 64-gon of radius 2, the 32-gon of radius 1.
+    failing = cli.run(tricky / "name_clash.blend", "--tolerance-scale", "1e-6", "--json",
+                      tmp_path / "tight.json")
+    assert failing.returncode == 1
+    raycast = [m for m in _report(tmp_path / "tight.json")["files"][0]["mismatches"]
+               if m["check"] == "raycast"]
+    assert sorted((m["cone"], m["sides"]) for m in raycast) == [
+        ("Cone", 32), ("Cone [asset_lib.blend]", 64)]
+
+
+def test_collection_instances_are_not_lines_and_are_noted(cli, tricky, tmp_path):
+    result = cli.run(tricky / "instanced.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert (row["cones"], row["lines"], row["hits"]) == (2, 5, 8)
+    assert "skipped 1 collection instances (not expanded)" in result.stdout
+
+
+def test_a_file_with_several_scenes_names_the_one_checked(cli, tricky):
+    result = cli.run(tricky / "two_scenes.blend")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "pass (checked only the active scene 'Layout' of 2)" in result.stdout
+
+
+def test_a_folder_takes_regular_blend_files_of_any_case_and_reports_the_others(cli, files,
+                                                                              tmp_path):
+    folder, _ = files
+    scan = tmp_path / "scan"
+    scan.mkdir()
+    shutil.copy(folder / "good.blend", scan / "UPPER.BLEND")
+    shutil.copy(folder / "good.blend", scan / "backup.blend1")
+    os.mkfifo(scan / "fifo.blend")  # opening it would block a checker until the timeout
+    os.symlink(scan / "nowhere.blend", scan / "broken.blend")
+    os.symlink(scan / "UPPER.BLEND", scan / "link.blend")
+    result = cli.run(scan, scan / "fifo.blend", "--timeout", "60", "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    report = _report(tmp_path / "r.json")
+    errors = sorted((os.path.basename(r["path"]), r["error"]) for r in report["files"]
+                    if r["status"] == "error")
+    assert errors == [("broken.blend", "broken symbolic link"),
+                      ("fifo.blend", "not a regular file"),
+                      ("fifo.blend", "not a regular file")]
+    # link.blend is UPPER.BLEND again: checked once, under its first name in the sorted list.
+    assert [os.path.basename(r["path"]) for r in report["files"] if r["status"] == "pass"] == [
+        "UPPER.BLEND"]
+
+
+def test_copies_onto_an_input_or_onto_each_other_refuse_the_run(cli, files, tmp_path):
+    folder, _ = files
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(folder / "good.blend", work / "scene.blend")
+    # A copy left by an earlier run is an input now: its new copy would replace it.
+    shutil.copy(folder / "good.blend", work / "scene.expected.blend")
+    before = {name: hashlib.sha256((work / name).read_bytes()).hexdigest()
+              for name in os.listdir(work)}
+    out = tmp_path / "out"
+    runs = {
+        "expectations onto an input": ["--write-expectations"],
+        "markers onto an input": ["--save-markers", work],
+        "two copies onto one file": ["--write-expectations", "--output-dir", out,
+                                     "--save-markers", out],
+        "a report onto an input": ["--json", work / "scene.blend"],
+    }
+    for what, flags in runs.items():
+        result = cli.run(work, *flags)
+        assert result.returncode == 2, (what, result.stdout + result.stderr)
+        message = [line for line in result.stderr.splitlines() if ": error: " in line]
+        assert len(message) == 1 and "nothing was checked" in message[0], (what, result.stderr)
+        assert "file " not in result.stdout, what  # no table: nothing was checked
+    assert "would overwrite the input " + str(work / "scene.expected.blend") in cli.run(
+        work, "--write-expectations").stderr
+    assert {name: hashlib.sha256((work / name).read_bytes()).hexdigest()
+            for name in os.listdir(work)} == before
+    assert not out.exists()
+
+
+def test_report_paths_that_cannot_be_written_are_refused_before_the_run(cli, files, tmp_path):
+    folder, _ = files
+    (tmp_path / "a_file").write_text("")
+    for flags in (["--json", tmp_path], ["--junit", tmp_path / "a_file" / "r.xml"]):
+        result = cli.run(folder / "good.blend", *flags)
+        assert result.returncode == 2, result.stdout + result.stderr
+        assert "Traceback" not in result.stderr
+        errors = [line for line in result.stderr.splitlines() if ": error: " in line]
+        assert len(errors) == 1 and str(flags[1]) in errors[0], result.stderr
+        assert "file " not in result.stdout  # nothing was checked
+    # A folder that does not exist yet is made, as before (a job array's reports/part-K.json).
+    made = cli.run(folder / "good.blend", "--json", tmp_path / "new" / "r.json")
+    assert made.returncode == 0 and _report(tmp_path / "new" / "r.json")["files"]
+
+
+def test_a_report_that_fails_to_write_costs_neither_the_other_nor_a_traceback(cli, files,
+                                                                            tmp_path):
+    folder, _ = files
+    # Valid up front, but the JSON report's temporary file cannot be made at the end.
+    (tmp_path / "r.json.partial").mkdir()
+    result = cli.run(folder / "good.blend", "--json", tmp_path / "r.json", "--junit",
+                     tmp_path / "r.xml")
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "Traceback" not in result.stderr
+    errors = [line for line in result.stderr.splitlines() if ": error: " in line]
+    assert len(errors) == 1 and "could not write the JSON report to " + str(
+        tmp_path / "r.json") in errors[0], result.stderr
+    assert "1 passed" in result.stdout
+    assert ET.parse(tmp_path / "r.xml").getroot().get("tests") == "1"
+    assert not (tmp_path / "r.json").exists()
