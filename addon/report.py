@@ -6,9 +6,9 @@ A row is one checked file, a dict with exactly the keys of ROW_KEYS (the JSON fo
     raycast_hits, max_deviation, tolerance, grazing, mismatches (list of dicts, each naming its
     "cone" and the "check" that failed: "expected_hits" or "raycast")
 
-plus private keys starting with "_" that only the text and JUnit outputs use (_note: why a pass
-has nothing to check; _seconds: time spent on the file). They are left out of the JSON, so a
-merged report (read back from JSON) simply has no notes or times.
+plus private keys starting with "_" that only the text and JUnit outputs use (_note: what was
+left out, or why there was nothing to check; _seconds: time spent on the file). They are left
+out of the JSON, so a merged report (read back from JSON) simply has no notes or times.
 """
 
 from __future__ import annotations
@@ -126,10 +126,12 @@ def _deviation(row: dict) -> str:
 def _status(row: dict) -> str:
     if row["status"] == "error":
         return f"error: {row['error']}"
+    # A fail keeps its note too: what was left out (a disabled object, say) may be its cause.
+    note = f" ({row['_note']})" if row.get("_note") else ""
     if row["status"] == "fail":
         return f"FAIL: {'; '.join(m['message'] for m in row['mismatches'][:3])}" + (
-            f" (+{len(row['mismatches']) - 3} more)" if len(row["mismatches"]) > 3 else "")
-    return f"pass ({row['_note']})" if row.get("_note") else "pass"
+            f" (+{len(row['mismatches']) - 3} more)" if len(row["mismatches"]) > 3 else "") + note
+    return "pass" + note
 
 
 class Table:
@@ -212,7 +214,7 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
             messages = [m["message"] for m in row["mismatches"]]
             ET.SubElement(case, "failure", message=messages[0] if messages else "fail",
                           type="fail").text = "\n".join(messages)
-        elif row.get("_note"):
+        if row["status"] != "error" and row.get("_note"):
             ET.SubElement(case, "system-out").text = row["_note"]
         by_cone: dict[str, list[dict]] = {}
         for mismatch in row["mismatches"]:

@@ -635,6 +635,19 @@ def test_objects_disabled_in_viewports_are_left_out_in_every_blender(cli, tricky
     assert "skipped 2 objects disabled in viewports" in result.stdout
 
 
+def test_a_failing_file_keeps_its_note(cli, tricky, tmp_path):
+    """What was left out may be why a file fails: the note is shown beside the FAIL too."""
+    result = cli.run(tricky / "disabled.blend", "--tolerance-scale", "1e-6", "--junit",
+                     tmp_path / "r.xml")
+    assert result.returncode == 1, result.stdout + result.stderr
+    row = next(line for line in result.stdout.splitlines() if "disabled.blend" in line)
+    assert "FAIL: " in row and row.endswith("(skipped 2 objects disabled in viewports)"), row
+    case = next(c for c in ET.parse(tmp_path / "r.xml").iter("testcase")
+                if c.get("classname") == "cone_hits.check")
+    assert case.find("failure") is not None
+    assert case.find("system-out").text == "skipped 2 objects disabled in viewports"
+
+
 def test_a_missing_linked_library_is_an_error_naming_it(cli, files, tricky, tmp_path):
     folder, _ = files
     result = cli.run(tricky / "missing_library.blend", folder / "good.blend", "--json",
