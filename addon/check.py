@@ -753,6 +753,7 @@ def _blender_message(exc: RuntimeError) -> str:
 def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     import numpy as np
 
+    from . import markers
     from .cones import split_selection
     from .lines import read_lines
     from .raycast import verify_pairs
@@ -769,7 +770,8 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     enabled = [obj for obj in objects if obj.evaluated_get(depsgraph) != obj]
     cones, bad, others = split_selection(enabled, depsgraph)
     if options.get("collection"):
-        collection = bpy.data.collections.get(options["collection"])
+        # As Blender stored the name the user typed (cut to its ID name limit).
+        collection = bpy.data.collections.get(markers.stored_name(options["collection"]))
         if collection is None:
             raise CheckError(f"no collection named {options['collection']!r}")
         members = {obj.name_full for obj in collection.all_objects}
