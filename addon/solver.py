@@ -887,6 +887,17 @@ def _finish(cone: Cone, g: _Rows):
     tau_v = -z0 / dz
     e_v = err_len / np.abs(dz)
     up = dz > 0.0
+    # A double root at the vertex (the line passes through it: F = -rho^2 there is within its
+    # error, and rho within the point's own, of 0) is better placed by the vertex's parameter
+    # when that is better known: -c1/c2 is far off when c2 is small (a line through the apex
+    # close to a generator), and a segment ending short of the apex would take the touch.
+    at_vertex = double & (e_v < e_dbl)
+    if at_vertex.any():
+        f_v = c0 + tau_v * (2.0 * c1 + c2 * tau_v)
+        off = err_len + _SAFETY * np.abs(tau_v) * e_d  # (err_f is first order: 0 at the vertex)
+        at_vertex &= np.abs(f_v) <= err_f(tau_v) + off * off
+        r_dbl = np.where(at_vertex, tau_v, r_dbl)
+        e_dbl = np.where(at_vertex, e_v, e_dbl)
 
     # Slab h_min <= h <= height as an interval of tau (with errors), and whether the line lies in
     # a cap plane. "Perpendicular" is judged over the widest cap: the line is in a plane when its
@@ -930,14 +941,17 @@ def _finish(cone: Cone, g: _Rows):
     # of the surface (the touch of a tangent is only known to ~sqrt(eps), its error as a number,
     # -c1/c2, is far smaller). The touch is then that crossing, when F there is within its error
     # of 0.
-    r_touch = r_dbl
+    r_touch, e_touch = r_dbl, e_dbl
     if has_top or has_bottom:
         beyond = double & (c2 < 0.0) & ((r_dbl < s_lo - (es_lo + e_dbl))
                                         | (r_dbl > s_hi + (es_hi + e_dbl)))
         if beyond.any():
             at_cap = np.clip(r_dbl, s_lo, s_hi)
             f_cap = c0 + at_cap * (2.0 * c1 + c2 * at_cap)
-            r_touch = np.where(beyond & (np.abs(f_cap) <= err_f(at_cap)), at_cap, r_dbl)
+            # (A level line outside the slab has no crossing: at_cap is infinite there.)
+            graze = beyond & np.isfinite(at_cap) & (np.abs(f_cap) <= err_f(at_cap))
+            r_touch = np.where(graze, at_cap, r_dbl)
+            e_touch = np.where(graze, np.where(at_cap == s_lo, es_lo, es_hi), e_dbl)
 
     if cone.capped or not (has_top or has_bottom):
         # J: the infinite solid's interval [c_lo, c_hi] (NaN where empty), then the slab.
@@ -958,7 +972,7 @@ def _finish(cone: Cone, g: _Rows):
             cases = [(generator, tau_v + half_lo, tau_v + half_hi, e_v),
                      (linear & lin_up, np.where(c1 > 0.0, r_lin, -inf),
                       np.where(c1 > 0.0, inf, r_lin), e_lin),
-                     (double & neg2 & touch, r_touch, r_touch, e_dbl),
+                     (double & neg2 & touch, r_touch, r_touch, e_touch),
                      (double & ~neg2, r_dbl + half_lo, r_dbl + half_hi, e_dbl)]
             c_lo[rare] = np.nan
             for mask, lo_, hi_, err_ in cases:
@@ -989,11 +1003,17 @@ def _finish(cone: Cone, g: _Rows):
         if special.any():
             # The touch is in both ends' error intervals: the middle of their overlap leans to
             # the better known end (a tangent's touch rather than the crossing of a cap plane
-            # by a nearly level line, which is known to err_len / |dz| only).
-            mid = 0.5 * (np.maximum(j_lo - e_lo, j_hi - e_hi)
-                         + np.minimum(j_lo + e_lo, j_hi + e_hi))
-            mid = np.where(np.isfinite(mid), mid, 0.5 * (j_lo + j_hi))
-            touch_hit = point & in_range(mid, e_j)
+            # by a nearly level line, which is known to err_len / |dz| only), and it is in the
+            # range if that overlap meets the range (so a segment stopping well short of such a
+            # touch does not take it for its end).
+            low = np.maximum(j_lo - e_lo, j_hi - e_hi)
+            high = np.minimum(j_lo + e_lo, j_hi + e_hi)
+            mid = 0.5 * (low + high)
+            e_mid = np.maximum(0.5 * (high - low), 0.0)
+            plain = ~(np.isfinite(mid) & np.isfinite(e_mid))
+            mid = np.where(plain, 0.5 * (j_lo + j_hi), mid)
+            e_mid = np.where(plain, e_j, e_mid)
+            touch_hit = point & in_range(mid, e_mid)
             kind[touch_hit] = Kind.TANGENT
             res0[touch_hit] = mid[touch_hit]
 
@@ -1013,7 +1033,7 @@ def _finish(cone: Cone, g: _Rows):
         kind[lin_hit] = Kind.CROSSING
         res0[lin_hit] = r_lin[lin_hit]
 
-        dbl_hit = double & height_ok(r_touch, e_dbl) & in_range(r_touch, e_dbl)
+        dbl_hit = double & height_ok(r_touch, e_touch) & in_range(r_touch, e_touch)
         kind[dbl_hit] = np.where(c2[dbl_hit] < 0.0, Kind.TANGENT, Kind.CROSSING)
         res0[dbl_hit] = r_touch[dbl_hit]
 

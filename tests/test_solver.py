@@ -147,6 +147,22 @@ def test_line_through_the_vertex_misses_a_frustum(place, cone):
     assert_hits(solve(place, (-3, 0, 0), (1, 0, 0), **cone), Kind.NONE, [])
 
 
+# Found by review: through the apex a hair off a generator, c2 is tiny and -c1/c2 (the double
+# root) is far off, with a large error: a segment ending short of the apex took the touch.
+@pytest.mark.parametrize("off", [1e-11, -1e-11, 1e-13])
+@pytest.mark.parametrize("cone", [FINITE, INFINITE, OPEN])
+def test_line_through_the_apex_close_to_a_generator(place, cone, off):
+    # off > 0: just outside the cone, a touch at the apex; < 0: just inside, it enters there.
+    b = ANGLE + off
+    d = np.array([math.sin(b), 0.0, math.cos(b)])
+    kind, _, t = solve(place, -d, d, **cone)
+    assert kind == (Kind.TANGENT if off > 0 else Kind.CROSSING)
+    assert t[0] == pytest.approx(1.0, rel=1e-9)  # the apex, not the far-off -c1/c2
+    # Segments on the mirror side, ending 1e-3 and 0.5 short of the apex, have nothing.
+    for end in (0.999, 0.5):
+        assert_hits(solve(place, -d, d, 0.0, end, **cone), Kind.NONE, [])
+
+
 # Case 2, c2 > 0: through the vertex from inside.
 def test_axis_line_enters_at_the_vertex_and_leaves_through_the_base(place):
     assert_hits(solve(place, (0, 0, -1), (0, 0, 1), **FINITE), Kind.CROSSING, [1, 3])
@@ -298,6 +314,27 @@ def test_tangent_just_beyond_the_base_misses(place, cone, above, slope, gap):
         assert kind in (Kind.NONE, Kind.TANGENT)
     else:
         assert (kind, count) == (Kind.NONE, 0)
+
+
+def test_segments_short_of_a_nearly_level_rim_tangent_have_no_hit(place, cone=FINITE):
+    # The touch at t = 2 is known well; the base-plane crossing, J's other end, only to its
+    # height error over a slope of 1e-12 (the size of the cone): not the segments' business.
+    d = np.array([0.0, 1.0, 1e-12])
+    p = np.array([1.0, 0.0, 2.0]) - 2 * d
+    for lo, hi in ((0.0, 1.5), (0.2, 0.4), (2.5, 4.0), (-3.0, -2.0)):
+        assert_hits(solve(place, p, d, lo, hi, **cone), Kind.NONE, [])
+    kind, count, t = solve(place, p, d, 1.5, 2.5, **cone)
+    assert (kind, count) == (Kind.TANGENT, 1) and t[0] == pytest.approx(2.0, rel=1e-4)
+
+
+def test_level_line_beside_an_open_frustum_misses(place):
+    # Through the (absent) apex, perpendicular to the axis: below h_min all along. Level
+    # within rounding in a rotated frame, it is outside the slab, which has no crossing.
+    for cone in (OPEN_FRUSTUM, {"height": INF, "h_min": 1.0, "capped": False}):
+        assert_hits(solve(place, (-5, 0, 0), (1, 0, 0), **cone), Kind.NONE, [])
+    # Likewise tangent to the mirror nappe of a wide open cone.
+    wide = {"angle": math.atan(20), "height": 2.0, "capped": False}
+    assert_hits(solve(place, (-50, 20, -1), (1, 0, 1e-17), **wide), Kind.NONE, [])
 
 
 def test_line_through_the_base_crosses_an_open_cone_once(place):
