@@ -751,12 +751,18 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
     c2 = kdzdz - rho_d2
     m2 = kdzdz + rho_d2
     # Re-base once more, on the extremum of F (the chord's midpoint, the touch point of a
-    # tangent): there c1 = 0 and delta = -c0 c2 has no cancellation left. Near the vertex of a
-    # needle cone, delta is ~k^2 of c1^2 at the first base, below rounding for k ~ 1e-9. Lines
-    # nearly parallel to a generator keep the first base: their extremum is far away.
+    # tangent), where delta = c1^2 - c0 c2 would cancel at the first base: there c1 = 0 and
+    # delta = -c0 c2 has no cancellation left. Near the vertex of a needle cone, delta is ~k^2
+    # of c1^2 at the first base, below rounding for k ~ 1e-9. Lines nearly parallel to a
+    # generator keep the first base: their extremum is far away. So do lines whose chord (or
+    # miss) is wide against the extremum's distance (|delta| >= c1^2 / 4 here): from a far
+    # midpoint the near root would be a difference of two long lengths (a line 1e-4 rad off a
+    # generator, tilted out of its tangent plane, lost 1e-7 of its near crossing).
     x0, y0, z0 = rel
     c1 = kdz * z0 - (dx * x0 + dy * y0)
-    shift = np.where(np.abs(c2) >= 1e-4 * m2, -c1 / c2, 0.0)
+    c0 = k2 * z0 * z0 - (x0 * x0 + y0 * y0)
+    cancels = np.abs(c1 * c1 - c0 * c2) < 0.25 * (c1 * c1)
+    shift = np.where((np.abs(c2) >= 1e-4 * m2) & cancels, -c1 / c2, 0.0)
     s0 += shift
     rel += shift * df
     x0, y0, z0 = rel

@@ -92,7 +92,10 @@ def solve(vertex, axis, angle, height, h_min, capped, origin, direction, t_min, 
         return rel_, g0_, qp_, k2 * g1 * g0_ - _dot(Dp, qp_)
 
     rel, g0, qp, c1 = coefficients(s)
-    if abs(c2) >= mp.mpf("1e-4") * m2:
+    c0 = k2 * g0 * g0 - _dot(qp, qp)
+    # As the solver: the extremum only where the chord (or miss) is narrow against its
+    # distance; from a far extremum the spreads below would blow up a well-conditioned root.
+    if abs(c2) >= mp.mpf("1e-4") * m2 and abs(c1 * c1 - c0 * c2) < c1 * c1 / 4:
         s -= c1 / c2
         rel, g0, qp, c1 = coefficients(s)
     c0 = k2 * g0 * g0 - _dot(qp, qp)

@@ -229,6 +229,40 @@ def test_parallel_to_a_generator_going_down_still_hits(place):
     assert_hits(solve(place, (-0.5, 0, 0), (-0.5, 0, -1), **INFINITE), Kind.CROSSING, [-0.5])
 
 
+# Found by review: 5e-5 rad off a generator, tilted out of its tangent plane (so not parallel
+# to it), a line crosses the side at t = 1 at a healthy angle and leaves ~1.8e4 away. From the
+# far midpoint of that chord the near crossing lost 1e-7, and its error bound took in segments
+# 3e-6 short of it.
+@pytest.mark.parametrize("off", [5e-5, 1e-4, 1e-3])
+def test_near_crossing_of_a_line_close_to_a_generator_is_exact(place, off):
+    b = ANGLE + off
+    d = np.array([math.sin(b), 0.0, math.cos(b)])
+    p = np.array([-0.5, 0.0, 1.0]) - d  # the crossing at height 1 comes at t = 1
+    kind, count, t = solve(place, p, d, **INFINITE)
+    assert (kind, count) == (Kind.CROSSING, 2)
+    # (1e6 from the origin the inputs themselves are off by ~1e-10.)
+    tol = 1e-9 if place is PLACEMENTS["far"] else 1e-11
+    assert t[0] == pytest.approx(1.0, rel=tol, abs=tol)
+    for lo, hi in ((0.0, 1 - 3e-6), (1 + 3e-6, 2.0)):  # outside, then inside the solid
+        assert_hits(solve(place, p, d, lo, hi, **INFINITE), Kind.NONE, [])
+    # The open finite cone whose rim the line crosses 1e-6 below the crossing has nothing.
+    h = 2.0 + 1e-6
+    q = np.array([-K * h, 0.0, h]) - d
+    assert_hits(solve(place, q, d, **OPEN), Kind.NONE, [])
+
+
+def test_short_chord_near_the_rim_of_a_line_close_to_a_generator():
+    # Blender's default cone; the line enters the side 3e-6 above the base (in height) and
+    # leaves through the base 3e-6 inside the rim: a chord of 3.4e-6, not a graze.
+    cone = Cone.from_apex_base((0, 0, 1), (0, 0, -1), 1.0)
+    b = cone.angle + 5e-5
+    d = np.array([math.sin(b), 0.0, -math.cos(b)])
+    h = 2.0 - 3e-6
+    hits = intersect(cone, np.array([-0.5 * h, 0.0, 1 - h]) - d, d)
+    assert (hits.kind[0], hits.count[0]) == (Kind.CROSSING, 2)
+    np.testing.assert_allclose(hits.t[0], [1.0, 1.0000033541858251], rtol=1e-12)
+
+
 # Case 5: c2 = c1 = 0, c0 != 0 (the 2000 text says "c2 != 0" here).
 @pytest.mark.parametrize("cone", [FINITE, INFINITE, OPEN])
 def test_parallel_to_a_generator_beside_it_misses(place, cone):
