@@ -16,7 +16,9 @@ a length. The base is first the point closest to V, then the extremum of F below
 of a chord, the touch point of a tangent), where c1 = 0 and delta = -c0 c2: a line whose origin
 is 1e6 away, or one crossing a needle cone (where delta is ~k^2 of c1^2 at any other base), does
 not turn the quadratic into a difference of huge numbers. Lines nearly parallel to a generator
-keep the first base (their extremum is far away). In the cone's orthonormal frame (u, v, a),
+keep the first base (their extremum is far away), and so does any line whose delta does not
+cancel there (a chord wide against its midpoint's distance: measured from a far midpoint, the
+near root would be the difference of two long lengths). In the cone's orthonormal frame (u, v, a),
 with q = X(tau=0) - V = (x0, y0, z0), d = (dx, dy, dz):
 
     F(tau) = k^2 h(tau)^2 - rho(tau)^2 = c2 tau^2 + 2 c1 tau + c0      (rho: distance to the axis)
