@@ -961,6 +961,13 @@ def _finish(cone: Cone, g: _Rows):
             r_touch = np.where(graze, at_cap, r_dbl)
             e_touch = np.where(graze, np.where(at_cap == s_lo, es_lo, es_hi), e_dbl)
 
+    # c2 > 0 (the line runs from nappe to nappe): a double root is where it passes the vertex,
+    # on the upper nappe; found below the vertex (within the disc's error, not the height's)
+    # it is the vertex itself.
+    below = double & (c2 > 0.0) & (z0 + r_dbl * dz < 0.0)
+    r_up = np.where(below, tau_v, r_dbl)
+    e_up = np.where(below, e_v, e_dbl)
+
     if cone.capped or not (has_top or has_bottom):
         # J: the infinite solid's interval [c_lo, c_hi] (NaN where empty), then the slab.
         # Case 3 first (nearly every line here), then the rare cases over it.
@@ -981,7 +988,7 @@ def _finish(cone: Cone, g: _Rows):
                      (linear & lin_up, np.where(c1 > 0.0, r_lin, -inf),
                       np.where(c1 > 0.0, inf, r_lin), e_lin),
                      (double & neg2 & touch, r_touch, r_touch, e_touch),
-                     (double & ~neg2, r_dbl + half_lo, r_dbl + half_hi, e_dbl)]
+                     (double & ~neg2, r_up + half_lo, r_up + half_hi, e_up)]
             c_lo[rare] = np.nan
             for mask, lo_, hi_, err_ in cases:
                 np.copyto(c_lo, lo_, where=mask)
@@ -1041,12 +1048,19 @@ def _finish(cone: Cone, g: _Rows):
         kind[lin_hit] = Kind.CROSSING
         res0[lin_hit] = r_lin[lin_hit]
 
+        r_touch = np.where(c2 > 0.0, r_up, r_touch)
+        e_touch = np.where(c2 > 0.0, e_up, e_touch)
         dbl_hit = double & height_ok(r_touch, e_touch) & in_range(r_touch, e_touch)
         kind[dbl_hit] = np.where(c2[dbl_hit] < 0.0, Kind.TANGENT, Kind.CROSSING)
         res0[dbl_hit] = r_touch[dbl_hit]
 
-        hit1 = two & height_ok(r1, e_r1) & in_range(r1, e_r1)
-        hit2 = two & height_ok(r2, e_r2) & in_range(r2, e_r2)
+        # c2 > 0: one root per nappe, exactly; the lower one is the mirror's, however close to
+        # the vertex (on a near-flat cone it is within the height tolerance of 0 far from it).
+        first_lower = (z0 + r1 * dz) < (z0 + r2 * dz)
+        mirror1 = (c2 > 0.0) & first_lower
+        mirror2 = (c2 > 0.0) & ~first_lower
+        hit1 = two & ~mirror1 & height_ok(r1, e_r1) & in_range(r1, e_r1)
+        hit2 = two & ~mirror2 & height_ok(r2, e_r2) & in_range(r2, e_r2)
         any_hit = hit1 | hit2
         kind[any_hit] = Kind.CROSSING
         res0[any_hit] = np.where(hit1, r1, r2)[any_hit]

@@ -195,6 +195,27 @@ def test_line_across_the_mirror_nappe_misses(place):
         assert_hits(solve(place, (-3, 0, -1), (1, 0, 0), **cone), Kind.NONE, [])
 
 
+# Found by review: on an open finite cone the mirror root of a steep line near the vertex
+# was within the height tolerance of 0 (a near-flat cone's mirror root is even far from the
+# vertex), and counted; a double root found just below the vertex lost the crossing.
+@pytest.mark.parametrize(("angle", "vertex", "p", "d", "t"), [
+    (math.pi / 2 - 0.01, (0, 0, 0), [-171.95796823278013, -612.6846040261197, 120.58204041936655],
+     [0.2654975183494045, 0.9459651307542926, -0.18617475432324848], 647.68201713298224429),
+    (1.5, (0.3, -0.7, 0.5), [-911.3868534265365, 1046.1329065686032, 2630.857680735312],
+     [0.30653269319528964, -0.3519722906709671, -0.8843942642296333], 2974.1912483186471397),
+    (1.4, (0.3, -0.7, 0.5), [-2501.348116022457, -1569.977428443263, -607.2649104076145],
+     [0.8297327513419086, 0.5204892206785121, 0.20158008956258944], 3015.0046650273338318),
+])
+def test_open_cone_counts_only_the_upper_root_of_a_line_from_nappe_to_nappe(
+        angle, vertex, p, d, t):
+    # (Expected t from a 60-digit evaluation of these float inputs.) Closed, the cone also has
+    # the crossing of its base.
+    for capped, count in ((False, 1), (True, 2)):
+        hits = intersect(Cone(vertex, (0, 0, 1), angle, height=1.0, capped=capped), p, d)
+        assert (hits.kind[0], hits.count[0]) == (Kind.CROSSING, count)
+        assert np.abs(hits.t[0, :count] - t).min() <= 1e-11 * t
+
+
 # Case 3, c2 > 0: one root per nappe; only the upper one counts.
 def test_steep_line_crosses_the_upper_nappe_once(place):
     # x = 0.2 + 0.1 z meets x = 0.5 z at z = 0.5 (and the mirror nappe at z = -1/3).
