@@ -10,10 +10,12 @@ passes, 1 when any fails, 2 when any is an error (an error outranks a fail; bad 
 Per file, in its active scene: the cones are the objects addon.cones.read_cone accepts (mesh
 cones, spots, cone empties, marked objects); the line sources are all other meshes and empties
 of the view layer (or only those in --collection), read as the operator reads them (the same
-split_selection / read_lines / solve code). Objects disabled in viewports are left out (they
-are not evaluated); so are collection instances, which are not expanded; each is a note. A file
-with linked libraries that cannot be found is an error. Objects are named by Object.name_full
-(a linked one carries its library: "Cone [lib.blend]"), in the counts and expectations too.
+split_selection / read_lines / solve code). Objects disabled in viewports (their own monitor
+icon, or one on every collection holding them) are left out, even when another object's
+parent, constraint or Boolean modifier makes Blender evaluate them; so are collection
+instances, which are not expanded; each is a note. A file with linked libraries that cannot
+be found is an error. Objects are named by Object.name_full (a linked one carries its
+library: "Cone [lib.blend]"), in the counts and expectations too.
 The analytic hits are compared with Blender's mesh raycast through addon.raycast.verify_pairs
 (its faceting-aware tolerance, times --tolerance-scale; spots and cone empties against a proxy
 of --proxy-sides sides), and their counts per cone with the scene's stored expectations, if
@@ -763,11 +765,8 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     scene = bpy.context.scene
     depsgraph = bpy.context.evaluated_depsgraph_get()
     objects = list(bpy.context.view_layer.objects)
-    # Objects disabled in viewports (their monitor icon or their collection's) are not in the
-    # depsgraph: their matrix_world is not evaluated (the identity after loading in 4.x, the
-    # saved one in 3.4), so they are left out, alike in every version. Hidden ones (the eye
-    # icon) are evaluated and checked.
-    enabled = [obj for obj in objects if obj.evaluated_get(depsgraph) != obj]
+    names = _enabled_in_viewports(bpy.context.view_layer)
+    enabled = [obj for obj in objects if obj.name_full in names]
     cones, bad, others = split_selection(enabled, depsgraph)
     if options.get("collection"):
         # As Blender stored the name the user typed (cut to its ID name limit).
@@ -817,6 +816,26 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     if markers_path:
         _save_copy(bpy, path, markers_path, scene, hits=(table, cones, batches),
                    marker_type=options["marker_type"])
+
+
+def _enabled_in_viewports(view_layer) -> set[str]:
+    """The name_full of each object enabled in viewports: its own monitor icon on, and in a
+    collection reached from the scene's master collection through collections that are
+    neither disabled in viewports nor excluded from the view layer.
+
+    Whether the depsgraph evaluates an object is no test: Blender evaluates a disabled object
+    that another one depends on (a parent, a constraint target, a Boolean modifier's cutter),
+    and such helpers are not part of the scene as the viewport shows it. A disabled object
+    that is not evaluated has no trustworthy matrix_world either (the identity after loading
+    in 4.x, the saved one in 3.4). Hidden objects (the eye icon: hide_get(), a layer
+    collection's hide_viewport) are enabled and checked."""
+    names, stack = set(), [view_layer.layer_collection]
+    while stack:
+        layer = stack.pop()
+        names.update(obj.name_full for obj in layer.collection.objects if not obj.hide_viewport)
+        stack.extend(child for child in layer.children
+                     if not child.exclude and not child.collection.hide_viewport)
+    return names
 
 
 def _refuse_missing_links(bpy):

@@ -635,6 +635,17 @@ def test_objects_disabled_in_viewports_are_left_out_in_every_blender(cli, tricky
     assert "skipped 2 objects disabled in viewports" in result.stdout
 
 
+def test_disabled_objects_that_others_depend_on_are_left_out_too(cli, tricky, tmp_path):
+    """A disabled parent, constraint target or Boolean cutter is evaluated (the objects that
+    depend on it need it), but it is no more part of the scene than any disabled object."""
+    result = cli.run(tricky / "depended_on.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    # The 12 edges of "Block", which its Boolean leaves a cube, are lines; the cutter is not.
+    assert (row["status"], row["cones"], row["lines"], row["hits"]) == ("pass", 2, 17, 8)
+    assert "skipped 3 objects disabled in viewports" in result.stdout
+
+
 def test_a_failing_file_keeps_its_note(cli, tricky, tmp_path):
     """What was left out may be why a file fails: the note is shown beside the FAIL too."""
     result = cli.run(tricky / "disabled.blend", "--tolerance-scale", "1e-6", "--junit",

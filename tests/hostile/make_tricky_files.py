@@ -1,6 +1,6 @@
-"""Build the scenes the batch checker once got wrong without a word: disabled objects, a
-missing library, a name shared by a local and a linked object, a collection instance, several
-scenes.
+"""Build the scenes the batch checker once got wrong without a word: disabled objects (also
+ones that others depend on), a missing library, a name shared by a local and a linked object,
+a collection instance, several scenes.
 
     python tests/hostile/make_tricky_files.py OUT_DIR                           (a Python with bpy)
     blender --background --factory-startup --python tests/hostile/make_tricky_files.py -- OUT_DIR
@@ -10,6 +10,13 @@ Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"C
 - disabled.blend: the pointer disabled in viewports, and a collection disabled in viewports
   holding an empty whose ray would cross the cone; "Lines" hidden with the eye icon, which is
   still checked. Expected {"Cone": 4, "Spot": 2}.
+- depended_on.blend: plus three objects disabled in viewports that Blender still evaluates,
+  since others depend on them: "Rig", an empty at (0.2, 0, -5) that is the pointer's parent;
+  "Target", an empty at (-0.2, 0, -5), the target of a Copy Rotation constraint on "Lines"
+  (it changes nothing: both are unrotated); "Cutter", an edge along x at z = 0.1, the operand
+  of a Boolean modifier on "Block", a cube at (30, 0, 0) that it does not reach (12 edges, no
+  hits). As lines they would add 6 hits on the cone (two each) and 2 on the spot (the rays
+  along +Z enter its infinite cone high up). Expected as good.blend.
 - instanced.blend: plus an empty instancing a collection that holds another cone; the empty,
   at (0.2, 0, -5), would cross the cone twice as a ray along +Z. Expected as good.blend.
 - two_scenes.blend: good.blend's scene "Layout", active, and an empty scene "Edit".
@@ -45,6 +52,24 @@ def disabled(out):
     off.hide_viewport = True
     bpy.data.objects["Lines"].hide_set(True)
     scenes.save(os.path.join(out, "disabled.blend"), {**EXPECTED, "Cone": 4})
+
+
+def depended_on(out):
+    scene_with_cones()
+    pointer = bpy.data.objects["Pointer"]
+    rig = scenes.add_empty("Rig", location=(0.2, 0, -5))
+    pointer.parent = rig
+    pointer.matrix_parent_inverse = rig.matrix_world.inverted()  # the pointer stays put
+    target = scenes.add_empty("Target", location=(-0.2, 0, -5))
+    bpy.data.objects["Lines"].constraints.new("COPY_ROTATION").target = target
+    cutter = scenes.add_edges("Cutter", [(-3, 0, 0.1)], [(3, 0, 0.1)])
+    bpy.ops.mesh.primitive_cube_add(location=(30, 0, 0))
+    bpy.context.object.name = "Block"
+    bpy.context.object.modifiers.new("Cut", "BOOLEAN").object = cutter
+    bpy.context.view_layer.update()
+    for obj in (rig, target, cutter):
+        obj.hide_viewport = True
+    scenes.save(os.path.join(out, "depended_on.blend"), EXPECTED)
 
 
 def instanced(out):
@@ -91,7 +116,7 @@ def missing_library(out):
 
 def main(out):
     os.makedirs(out, exist_ok=True)
-    for build in (disabled, instanced, two_scenes, name_clash, missing_library):
+    for build in (disabled, depended_on, instanced, two_scenes, name_clash, missing_library):
         build(out)
 
 
