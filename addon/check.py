@@ -14,8 +14,9 @@ split_selection / read_lines / solve code). Objects disabled in viewports (their
 icon, or one on every collection holding them) are left out, even when another object's
 parent, constraint or Boolean modifier makes Blender evaluate them; so are collection
 instances, which are not expanded; each is a note. A file with linked libraries that cannot
-be found is an error. Objects are named by Object.name_full (a linked one carries its
-library: "Cone [lib.blend]"), in the counts and expectations too.
+be found, or linked objects that their libraries no longer hold, is an error. Objects are
+named by Object.name_full (a linked one carries its library: "Cone [lib.blend]"), in the
+counts and expectations too.
 The analytic hits are compared with Blender's mesh raycast through addon.raycast.verify_pairs
 (its faceting-aware tolerance, times --tolerance-scale; spots and cone empties against a proxy
 of --proxy-sides sides), and their counts per cone with the scene's stored expectations, if
@@ -841,20 +842,46 @@ def _enabled_in_viewports(view_layer) -> set[str]:
 def _refuse_missing_links(bpy):
     """A file whose linked libraries (or objects in them) cannot be loaded has placeholders
     in their place: an error, since what it shows is not the scene."""
-    from .lines import library_missing
+    from .lines import library_missing, library_path
 
     libraries = []
     for library in bpy.data.libraries:
         if library_missing(library):
-            where = bpy.path.abspath(library.filepath, library=library.parent)
-            libraries.append(library.filepath + (f" ({os.path.normpath(where)})"
-                                                 if where != library.filepath else ""))
+            where = library_path(library)
+            libraries.append(library.filepath + (f" ({where})" if where != library.filepath
+                                                 else ""))
     if libraries:
         raise CheckError("linked librar" + ("y" if len(libraries) == 1 else "ies")
                          + " not found: " + ", ".join(libraries))
-    objects = [obj.name_full for obj in bpy.data.objects if getattr(obj, "is_missing", False)]
+    objects = _missing_linked_objects(bpy)
     if objects:
         raise CheckError("linked objects missing from their libraries: " + ", ".join(objects))
+
+
+def _missing_linked_objects(bpy) -> list[str]:
+    """The name_full of each linked object that its library (a file that exists) no longer
+    holds, e.g. renamed or deleted there since the file linked it."""
+    from .lines import library_path
+
+    linked = [obj for obj in bpy.data.objects if obj.library is not None]
+    if "is_missing" in bpy.types.ID.bl_rna.properties:
+        return [obj.name_full for obj in linked if obj.is_missing]
+    # Blender 3.4 has no ID.is_missing, and says nothing: such an object becomes a placeholder
+    # empty at the origin, which would be checked as a line. Ask each library which objects it
+    # holds; load() without a request reads only the names, linking and running nothing.
+    held, missing = {}, []
+    for obj in linked:
+        path = library_path(obj.library)
+        if path not in held:
+            try:
+                with bpy.data.libraries.load(path) as (data_from, _):
+                    held[path] = set(data_from.objects)
+            except OSError as exc:
+                raise CheckError(f"linked library cannot be read: {obj.library.filepath} "
+                                 f"({path}): {exc}") from None
+        if obj.name not in held[path]:
+            missing.append(obj.name_full)
+    return missing
 
 
 def _expectations(scene):

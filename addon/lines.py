@@ -27,16 +27,25 @@ def is_marker(obj) -> bool:
     return obj.get(MARKER_TAG) == 1
 
 
+def library_path(library) -> str:
+    """The absolute path of a linked library's file.
+
+    Blender keeps every library's path relative to the main file, a nested one's too (a
+    library linked through another): reading the parent, it rewrites the path stored there
+    (seen on 3.4 and 4.5). Resolving it against the parent's folder would name a wrong file.
+    """
+    import bpy
+
+    return os.path.normpath(bpy.path.abspath(library.filepath))
+
+
 def library_missing(library) -> bool:
     """Whether a linked library's file could not be loaded."""
     missing = getattr(library, "is_missing", None)
     if missing is not None:
         return missing
-    # Blender 3.4 has no ID.is_missing: look for the file (a relative path is relative to the
-    # file that links the library, the main file or a parent library).
-    import bpy
-
-    return not os.path.isfile(bpy.path.abspath(library.filepath, library=library.parent))
+    # Blender 3.4 has no ID.is_missing: look for the file.
+    return not os.path.isfile(library_path(library))
 
 
 def is_placeholder(obj) -> bool:

@@ -671,6 +671,29 @@ def test_a_missing_linked_library_is_an_error_naming_it(cli, files, tricky, tmp_
     assert os.path.normpath(tricky / "gone" / "props.blend") in error
 
 
+def test_nested_libraries_are_found_where_blender_looks_and_a_missing_one_is_named(
+        cli, tricky, tmp_path):
+    """Blender keeps a nested library's path relative to the main file, not to the library
+    that links it: resolved against that one's folder (nest/nest/inner/...) it was missing."""
+    result = cli.run(tricky / "nested.blend", tricky / "nested_missing.blend", "--json",
+                     tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    rows = _rows(_report(tmp_path / "r.json"))
+    assert (rows["nested.blend"]["status"], rows["nested.blend"]["hits"]) == ("pass", 2)
+    gone = os.path.normpath(tricky / "nest" / "inner" / "gone.blend")
+    assert rows["nested_missing.blend"]["error"] == (
+        f"linked library not found: //nest/inner/gone.blend ({gone})")
+
+
+def test_a_linked_object_its_library_no_longer_holds_is_an_error(cli, tricky, tmp_path):
+    """Blender 3.4 has no ID.is_missing and puts in a placeholder empty without a word: it
+    must not become a line (a ray from the origin: a hit on each cone) in any Blender."""
+    result = cli.run(tricky / "object_gone.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert _report(tmp_path / "r.json")["files"][0]["error"] == (
+        "linked objects missing from their libraries: Prop [props.blend]")
+
+
 def test_a_linked_object_named_like_a_local_one_is_raycast_and_counted_as_itself(
         cli, tricky, tmp_path):
     """The expectations name the linked cone "Cone [asset_lib.blend]" (Object.name_full)."""

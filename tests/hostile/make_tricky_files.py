@@ -1,6 +1,6 @@
 """Build the scenes the batch checker once got wrong without a word: disabled objects (also
-ones that others depend on), a missing library, a name shared by a local and a linked object,
-a collection instance, several scenes.
+ones that others depend on), a missing library (also a nested one), a library that lost an
+object, a name shared by a local and a linked object, a collection instance, several scenes.
 
     python tests/hostile/make_tricky_files.py OUT_DIR                           (a Python with bpy)
     blender --background --factory-startup --python tests/hostile/make_tricky_files.py -- OUT_DIR
@@ -25,6 +25,13 @@ Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"C
   crossing both twice. Expected {"Cone": 2, "Cone [asset_lib.blend]": 2}.
 - missing_library.blend: good.blend's scene plus an empty linked from gone/props.blend, which
   is deleted after saving.
+- object_gone.blend: good.blend's scene plus an empty "Prop" linked from props/props.blend,
+  which is then saved again holding only "Renamed": the library is there, the object is not.
+- nested.blend: a cone and "Holder", linked from nest/outer.blend, whose mesh (an edge along x
+  at z = 0, two hits) outer.blend links from nest/inner/beam.blend: a nested library.
+  Expected {"Cone": 2}.
+- nested_missing.blend: the same through nest/outer_gone.blend, whose mesh comes from
+  nest/inner/gone.blend, which is deleted after saving.
 """
 
 import math
@@ -114,9 +121,48 @@ def missing_library(out):
     os.remove(library)
 
 
+def object_gone(out):
+    library = os.path.join(out, "props", "props.blend")
+    os.makedirs(os.path.dirname(library), exist_ok=True)
+    scenes.reset()
+    scenes.add_empty("Prop", location=(0.3, 0, 3), rotation=(math.pi, 0, 0))
+    scenes.save(library)
+    scene_with_cones()
+    scenes.link_objects(library, "Prop")
+    scenes.save(os.path.join(out, "object_gone.blend"), {**EXPECTED, "Cone": 8})
+    scenes.reset()
+    scenes.add_empty("Renamed", location=(0.3, 0, 3), rotation=(math.pi, 0, 0))
+    scenes.save(library)
+
+
+def _nested(out, name, outer, inner):
+    """out/name.blend linking "Holder" from outer, whose mesh outer links from inner."""
+    outer, inner = os.path.join(out, "nest", outer), os.path.join(out, "nest", "inner", inner)
+    os.makedirs(os.path.dirname(inner), exist_ok=True)
+    scenes.reset()
+    scenes.add_edges("Beam", [(-3, 0, 0)], [(3, 0, 0)])
+    scenes.save(inner)
+    scenes.reset()
+    with bpy.data.libraries.load(inner, link=True, relative=True) as (_, into):
+        into.meshes = ["Beam"]
+    scenes.link(bpy.data.objects.new("Holder", into.meshes[0]))
+    scenes.save(outer)
+    scenes.reset()
+    scenes.add_cone("Cone")
+    scenes.link_objects(outer, "Holder")
+    scenes.save(os.path.join(out, name), {"Cone": 2})
+    return inner
+
+
+def nested(out):
+    _nested(out, "nested.blend", "outer.blend", "beam.blend")
+    os.remove(_nested(out, "nested_missing.blend", "outer_gone.blend", "gone.blend"))
+
+
 def main(out):
     os.makedirs(out, exist_ok=True)
-    for build in (disabled, depended_on, instanced, two_scenes, name_clash, missing_library):
+    for build in (disabled, depended_on, instanced, two_scenes, name_clash, missing_library,
+                  object_gone, nested):
         build(out)
 
 
