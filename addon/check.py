@@ -35,7 +35,9 @@ Files are never modified. Copies, each written with save_as_mainfile(copy=True):
 where <path> is the file's path relative to the deepest folder holding all the files checked
 (before sharding, so shards agree). A copy or report that would land on any file checked, or
 two that would land on one file, refuse the run before anything is checked (exit code 2), as do
-report paths that cannot be written.
+report paths that cannot be written or empty paths. A refused run, and one that finds no .blend
+file, still writes --json and --junit when their paths are usable: one error row, path
+"(run refused)", with the reason, so that no earlier run's reports are taken for its own.
 
 Safety. Every file is opened in a separate checker process (--jobs of them, each checks many
 files in turn; --isolate: a fresh process per file) with
@@ -94,6 +96,8 @@ MAX_LINES_LISTED = 10
 LOG_LINES, LOG_CHARS = 3, 400
 # Seconds a file may take (--timeout): a file that hangs Blender must not stall a run forever.
 DEFAULT_TIMEOUT = 600.0
+# The path of the one error row of the reports of a run refused before checking anything.
+REFUSED = "(run refused)"
 
 
 HELP_DESCRIPTION = """\
@@ -331,29 +335,27 @@ def _copy_paths(files: list[str], args) -> dict[str, dict]:
 
 
 def _check(args) -> int:
-    if not args.files:
-        build_parser().error("no files given")
-    if args.output_dir and not args.write_expectations:
-        build_parser().error("--output-dir is where --write-expectations writes: give both")
     problem = _report_path_problem(args)
     if problem:
         return _refuse(problem)
     started = time.monotonic()
     files, missing = _expand(args.files, args.recursive)
     files = _unique_sorted(files)
+    problem = _usage_problem(args)
+    if problem:
+        return _refuse(problem, args, files)
     copies = _copy_paths(files, args)
     # Before any file is opened: a copy written over a file that another checker process is
     # reading, or two copies over each other, would silently corrupt the run.
     problem = _output_collision(files, copies, args)
     if problem:
-        return _refuse(problem)
+        return _refuse(problem, args, files)
     # Missing paths are part of the list too: a shard owns them and reports them once.
     items = sorted([(os.path.abspath(p), p, None) for p in files]
                    + [(os.path.abspath(r["path"]), r["path"], r) for r in missing],
                    key=lambda item: item[0])
     if not items:
-        print("no .blend files to check", file=sys.stderr)
-        return 2
+        return _refuse("no .blend files to check", args, files)
     if args.shard:
         k, n = args.shard
         items = items[k - 1::n]
@@ -408,10 +410,34 @@ def _raise_interrupted(signum, frame):
     raise Interrupted
 
 
-def _refuse(message: str) -> int:
-    """A usage error found before checking anything: one line, exit code 2."""
+def _refuse(message: str, args=None, files=()) -> int:
+    """A usage error found before checking anything: one line, exit code 2.
+
+    Given the arguments, the reports are written too, as one error row saying why, unless
+    writing them would replace an input or both are one file: a previous run's reports left in
+    place would be taken (by `merge`, by CI) for this run's."""
     print(f"{_prog()}: error: {message}", file=sys.stderr)
+    if args is not None and _reports_writable(args, files):
+        _write_reports(args, [report.error_row(REFUSED, f"the run was refused: {message}")])
     return 2
+
+
+def _reports_writable(args, files) -> bool:
+    inputs = {_identity(path) for path in files}
+    reports = [_identity(path) for path in (args.json, args.junit) if path]
+    return inputs.isdisjoint(reports) and len(set(reports)) == len(reports)
+
+
+def _usage_problem(args) -> str | None:
+    """What makes the arguments unusable, past what argparse checks (None when they are fine)."""
+    if not args.files:
+        return "no files given"
+    for flag, path in (("--save-markers", args.save_markers), ("--output-dir", args.output_dir)):
+        if path == "":
+            return f"{flag}: the path is empty (give a folder)"
+    if args.output_dir and not args.write_expectations:
+        return "--output-dir is where --write-expectations writes: give both"
+    return None
 
 
 def _report_path_problem(args) -> str | None:
@@ -423,6 +449,10 @@ def _report_path_problem(args) -> str | None:
     for flag, path in (("--json", args.json), ("--junit", args.junit)):
         if path is None:
             continue
+        if path == "":
+            # Else a report that is silently not written (and a "folder" that is the parent of
+            # the current one).
+            return f"{flag}: the path is empty (give a file)"
         if os.path.isdir(path):
             return f"{flag} {path}: is a folder, not a file"
         folder = os.path.dirname(os.path.abspath(path))

@@ -778,6 +778,63 @@ def test_copies_onto_an_input_or_onto_each_other_refuse_the_run(cli, files, tmp_
     assert not out.exists()
 
 
+def _refused_reports(tmp_path, reason):
+    """The JSON and JUnit reports of a refused run: one error row each, giving the reason."""
+    rows = _report(tmp_path / "r.json")["files"]
+    assert [(row["path"], row["status"]) for row in rows] == [("(run refused)", "error")]
+    assert rows[0]["error"].startswith("the run was refused: ") and reason in rows[0]["error"]
+    suite = ET.parse(tmp_path / "r.xml").getroot()
+    assert (suite.get("tests"), suite.get("errors")) == ("1", "1")
+
+
+def test_a_refused_run_replaces_the_reports_of_the_run_before(cli, files, tmp_path):
+    """Left in place, a good run's reports would make a refused run look like a pass to CI and
+    to merge."""
+    folder, _ = files
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(folder / "good.blend", work / "scene.blend")
+    reports = ["--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml"]
+    nothing = tmp_path / "nothing"
+    nothing.mkdir()
+    refusals = {
+        "would overwrite the input": [work, "--save-markers", work],
+        "no .blend files to check": [nothing],
+        "--output-dir is where --write-expectations writes": [work, "--output-dir",
+                                                              tmp_path / "out"],
+        "--save-markers: the path is empty": [work, "--save-markers", ""],
+    }
+    for reason, flags in refusals.items():
+        assert cli.run(work, *reports).returncode == 0
+        result = cli.run(*flags, *reports)
+        assert result.returncode == 2, (reason, result.stdout + result.stderr)
+        assert reason in result.stderr, (reason, result.stderr)
+        _refused_reports(tmp_path, reason)
+        merged = cli.run("merge", tmp_path / "r.json")
+        assert merged.returncode == 2 and "the run was refused: " in merged.stdout, reason
+    # A report that would replace an input is not written, not even to say why.
+    before = hashlib.sha256((work / "scene.blend").read_bytes()).hexdigest()
+    assert cli.run(work, "--junit", work / "scene.blend").returncode == 2
+    assert hashlib.sha256((work / "scene.blend").read_bytes()).hexdigest() == before
+
+
+def test_empty_paths_are_usage_errors(cli, files, tmp_path):
+    folder, _ = files
+    good = folder / "good.blend"
+    for flags in ([good, "--json", ""], [good, "--junit", ""], [good, "--save-markers", ""],
+                  [good, "--write-expectations", "--output-dir", ""],
+                  ["merge", tmp_path / "x.json", "--json", ""]):
+        result = cli.run(*flags)
+        assert result.returncode == 2, (flags, result.stdout + result.stderr)
+        errors = [line for line in result.stderr.splitlines() if ": error: " in line]
+        flag = next(f for f in flags if str(f).startswith("--") and f != "--write-expectations")
+        kind = "file" if flag in ("--json", "--junit") else "folder"
+        assert len(errors) == 1 and errors[0].endswith(
+            f": error: {flag}: the path is empty (give a {kind})"), (flags, result.stderr)
+        assert "file " not in result.stdout  # nothing was checked
+    assert not (folder / "good.expected.blend").exists()
+
+
 def test_report_paths_that_cannot_be_written_are_refused_before_the_run(cli, files, tmp_path):
     folder, _ = files
     (tmp_path / "a_file").write_text("")
