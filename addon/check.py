@@ -266,8 +266,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict]]:
-    """(the .blend files, error rows for the arguments and folder entries that are not)."""
-    files, errors = [], []
+    """(the .blend files, error rows for the arguments and folder entries that are not).
+
+    One error row per absolute path, however many arguments lead to it (a folder and a file in
+    it, "x" and "./x"): a run's summary counts each broken input once."""
+    files, errors = [], {}
     for argument in arguments:
         if os.path.isdir(argument):
             for folder, subfolders, names in os.walk(argument):
@@ -280,34 +283,40 @@ def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict
         elif os.path.lexists(argument):
             _take(argument, files, errors)
         else:
-            errors.append(report.error_row(argument, "no such file or folder"))
-    return files, errors
+            _error(errors, argument, "no such file or folder")
+    return files, list(errors.values())
 
 
-def _take(path: str, files: list[str], errors: list[dict]) -> None:
+def _error(errors: dict, path: str, reason: str) -> None:
+    errors.setdefault(os.path.abspath(path), report.error_row(path, reason))
+
+
+def _take(path: str, files: list[str], errors: dict) -> None:
     """path into files if it is a regular file (or a link to one), else an error row: opening
     a FIFO or a device would block its checker process until the timeout."""
     try:
         mode = os.stat(path).st_mode
     except FileNotFoundError:
-        errors.append(report.error_row(path, "broken symbolic link"))
+        _error(errors, path, "broken symbolic link")
         return
     except OSError as exc:
-        errors.append(report.error_row(path, f"cannot be read ({exc.strerror})"))
+        _error(errors, path, f"cannot be read ({exc.strerror})")
         return
     if stat.S_ISREG(mode):
         files.append(path)
     else:
-        errors.append(report.error_row(path, "not a regular file"))
+        _error(errors, path, "not a regular file")
 
 
 def _unique_sorted(files: list[str]) -> list[str]:
+    """Each file once, under its first name in the sorted list: names that are links to one
+    file (symbolic or hard ones) are that file, checked once."""
     # Sorted by absolute path, so that every shard of a job array sees the same list.
     seen, unique = set(), []
     for path in sorted(files, key=os.path.abspath):
-        real = os.path.realpath(path)
-        if real not in seen:
-            seen.add(real)
+        key = _identity(path)
+        if key not in seen:
+            seen.add(key)
             unique.append(path)
     return unique
 
@@ -466,8 +475,9 @@ def _report_path_problem(args) -> str | None:
 
 
 def _identity(path: str):
-    """What writing to path would replace: the file there if any (so that a hard link or a
-    symbolic link to an input is that input), else the path with its links resolved."""
+    """Which file path names, to compare paths by: its (st_dev, st_ino) when it exists, so that
+    all names of one file (hard links, symbolic links) are one; else the path with its
+    symbolic links resolved, where a new file would be made."""
     real = os.path.realpath(path)
     try:
         info = os.stat(real)

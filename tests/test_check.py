@@ -735,15 +735,20 @@ def test_a_folder_takes_regular_blend_files_of_any_case_and_reports_the_others(c
     os.mkfifo(scan / "fifo.blend")  # opening it would block a checker until the timeout
     os.symlink(scan / "nowhere.blend", scan / "broken.blend")
     os.symlink(scan / "UPPER.BLEND", scan / "link.blend")
-    result = cli.run(scan, scan / "fifo.blend", "--timeout", "60", "--json", tmp_path / "r.json")
+    os.link(scan / "UPPER.BLEND", scan / "hard.blend")
+    # Given again, directly and by other spellings of their paths, each is still one row.
+    result = cli.run(scan, scan / "fifo.blend", f"{scan}/./fifo.blend", scan / "broken.blend",
+                     tmp_path / "gone.blend", f"{tmp_path}//gone.blend", "--timeout", "60",
+                     "--json", tmp_path / "r.json")
     assert result.returncode == 2, result.stdout + result.stderr
     report = _report(tmp_path / "r.json")
     errors = sorted((os.path.basename(r["path"]), r["error"]) for r in report["files"]
                     if r["status"] == "error")
     assert errors == [("broken.blend", "broken symbolic link"),
                       ("fifo.blend", "not a regular file"),
-                      ("fifo.blend", "not a regular file")]
-    # link.blend is UPPER.BLEND again: checked once, under its first name in the sorted list.
+                      ("gone.blend", "no such file or folder")]
+    # link.blend and hard.blend are UPPER.BLEND again: checked once, under its first name in
+    # the sorted list.
     assert [os.path.basename(r["path"]) for r in report["files"] if r["status"] == "pass"] == [
         "UPPER.BLEND"]
 
