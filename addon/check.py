@@ -191,7 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="folders: also the .blend files in their subfolders")
     parser.add_argument("--collection", metavar="NAME",
                         help="line sources only from this collection (cones from the whole "
-                        "scene); a file without it is an error")
+                        "scene); a linked one also as \"NAME [LIBRARY.blend]\"; a file "
+                        "without it, or with several of that name, is an error")
     parser.add_argument("--edge-mode", choices=tuple(EDGE_RANGES), default="SEGMENT",
                         help="a mesh edge is the segment, a ray from its first vertex through "
                         "the second, or the infinite line (default SEGMENT)")
@@ -796,7 +797,6 @@ def _blender_message(exc: RuntimeError) -> str:
 def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     import numpy as np
 
-    from . import markers
     from .cones import split_selection
     from .lines import read_lines
     from .raycast import verify_pairs
@@ -810,11 +810,7 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     enabled = [obj for obj in objects if obj.name_full in names]
     cones, bad, others = split_selection(enabled, depsgraph)
     if options.get("collection"):
-        # As Blender stored the name the user typed (cut to its ID name limit).
-        collection = bpy.data.collections.get(markers.stored_name(options["collection"]))
-        if collection is None:
-            raise CheckError(f"no collection named {options['collection']!r}")
-        members = {obj.name_full for obj in collection.all_objects}
+        members = {obj.name_full for obj in _collection(bpy, options["collection"]).all_objects}
         others = [obj for obj in others if obj.name_full in members]
     batches, skipped = read_lines(others, depsgraph, edge_mode=options["edge_mode"],
                                   empty_mode=options["empty_mode"],
@@ -857,6 +853,25 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     if markers_path:
         _save_copy(bpy, path, markers_path, scene, hits=(table, cones, batches),
                    marker_type=options["marker_type"])
+
+
+def _collection(bpy, name):
+    """The collection --collection NAME names: the one of that name (as Blender stored it, cut
+    to its ID name limit), else the one whose name_full it is ("Set [set.blend]": a linked one,
+    which a local one may share a name with). A name that several collections share is an
+    error naming them: picking one would check other lines than the user meant."""
+    from . import markers
+
+    stored = markers.stored_name(name)
+    named = [c for c in bpy.data.collections if c.name == stored]
+    if len(named) > 1:
+        raise CheckError(f"collection name {name!r} is ambiguous: give one of "
+                         + ", ".join(repr(c.name_full) for c in named))
+    if not named:
+        named = [c for c in bpy.data.collections if c.name_full == name]
+    if not named:
+        raise CheckError(f"no collection named {name!r}")
+    return named[0]
 
 
 def _enabled_in_viewports(view_layer) -> set[str]:

@@ -711,6 +711,21 @@ def test_a_linked_object_named_like_a_local_one_is_raycast_and_counted_as_itself
         ("Cone", 32), ("Cone [asset_lib.blend]", 64)]
 
 
+def test_collection_picks_a_linked_collection_by_its_full_name(cli, tricky, tmp_path):
+    """A local "Set" and a linked "Set [set.blend]": the full name picks the linked one, the
+    plain name is ambiguous (an error naming both), not silently the local one."""
+    linked = cli.run(tricky / "linked_set.blend", "--collection", "Set [set.blend]", "--json",
+                     tmp_path / "linked.json")
+    assert linked.returncode == 0, linked.stdout + linked.stderr
+    row = _report(tmp_path / "linked.json")["files"][0]
+    assert (row["status"], row["lines"], row["hits"]) == ("pass", 1, 2)
+    plain = cli.run(tricky / "linked_set.blend", "--collection", "Set", "--json",
+                    tmp_path / "plain.json")
+    assert plain.returncode == 2, plain.stdout + plain.stderr
+    assert _report(tmp_path / "plain.json")["files"][0]["error"] == (
+        "collection name 'Set' is ambiguous: give one of 'Set', 'Set [set.blend]'")
+
+
 def test_collection_instances_are_not_lines_and_are_noted(cli, tricky, tmp_path):
     result = cli.run(tricky / "instanced.blend", "--json", tmp_path / "r.json")
     assert result.returncode == 0, result.stdout + result.stderr

@@ -1,6 +1,7 @@
 """Build the scenes the batch checker once got wrong without a word: disabled objects (also
 ones that others depend on), a missing library (also a nested one), a library that lost an
-object, a name shared by a local and a linked object, a collection instance, several scenes.
+object, a name shared by a local and a linked object or collection, a collection instance,
+several scenes.
 
     python tests/hostile/make_tricky_files.py OUT_DIR                           (a Python with bpy)
     blender --background --factory-startup --python tests/hostile/make_tricky_files.py -- OUT_DIR
@@ -23,6 +24,9 @@ Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"C
 - name_clash.blend: a local "Cone" at (5, 0, 0) and a linked "Cone" (64 sides, radius 2,
   depth 3, at the origin) from lib/asset_lib.blend, and "Beam", one edge along x at z = 0
   crossing both twice. Expected {"Cone": 2, "Cone [asset_lib.blend]": 2}.
+- linked_set.blend: a cone, a collection "Set" linked from set/set.blend (an edge along x at
+  z = 0: two hits) and a local collection also called "Set" (an edge at z = 5 that misses).
+  Expected {"Cone": 2}.
 - missing_library.blend: good.blend's scene plus an empty linked from gone/props.blend, which
   is deleted after saving.
 - object_gone.blend: good.blend's scene plus an empty "Prop" linked from props/props.blend,
@@ -109,6 +113,24 @@ def name_clash(out):
                 {"Cone": 2, "Cone [asset_lib.blend]": 2})
 
 
+def linked_set(out):
+    library = os.path.join(out, "set", "set.blend")
+    os.makedirs(os.path.dirname(library), exist_ok=True)
+    scenes.reset().collection.children.link(bpy.data.collections.new("Set"))
+    scenes.move_to_collection(scenes.add_edges("SetBeam", [(-3, 0, 0)], [(3, 0, 0)]),
+                              bpy.data.collections["Set"])
+    scenes.save(library)
+    scene = scenes.reset()
+    scenes.add_cone("Cone")
+    with bpy.data.libraries.load(library, link=True, relative=True) as (_, into):
+        into.collections = ["Set"]
+    scene.collection.children.link(into.collections[0])
+    local = bpy.data.collections.new("Set")
+    scene.collection.children.link(local)
+    scenes.move_to_collection(scenes.add_edges("LocalBeam", [(-3, 0, 5)], [(3, 0, 5)]), local)
+    scenes.save(os.path.join(out, "linked_set.blend"), {"Cone": 2})
+
+
 def missing_library(out):
     library = os.path.join(out, "gone", "props.blend")
     os.makedirs(os.path.dirname(library), exist_ok=True)
@@ -161,8 +183,8 @@ def nested(out):
 
 def main(out):
     os.makedirs(out, exist_ok=True)
-    for build in (disabled, depended_on, instanced, two_scenes, name_clash, missing_library,
-                  object_gone, nested):
+    for build in (disabled, depended_on, instanced, two_scenes, name_clash, linked_set,
+                  missing_library, object_gone, nested):
         build(out)
 
 
