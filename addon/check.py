@@ -490,22 +490,30 @@ def _identity(path: str):
 def _output_collision(files: list[str], copies: dict, args) -> str | None:
     """Why the outputs (copies and reports) cannot all be written: one would replace an input,
     or two would be written to the same file. All files count, not only this shard's: the
-    other shards read theirs at the same time."""
+    other shards read theirs at the same time.
+
+    An output at another name of an input's file counts as that input. Both writers (Blender's
+    save and the report writer) write a temporary file and rename it to the path, so a link
+    there is replaced, not written through; but an input named through a symbolic link to that
+    path would then read the new file, and a copy named after an input is a mistake anyway."""
     inputs = {_identity(path): path for path in files}
-    outputs = [("--json", args.json), ("--junit", args.junit)]
+    outputs = [("--json", args.json, "give --json another path"),
+               ("--junit", args.junit, "give --junit another path")]
     for path, targets in copies.items():
-        for kind, flag in (("markers", "--save-markers"),
-                           ("expectations", "--write-expectations")):
+        for kind, flag, hint in (
+                ("markers", "--save-markers", "write the copies elsewhere: --save-markers DIR"),
+                ("expectations", "--write-expectations",
+                 "write the copies elsewhere: --output-dir DIR")):
             if targets[kind]:
-                outputs.append((f"the {flag} copy of {path}", targets[kind]))
+                outputs.append((f"the {flag} copy of {path}", targets[kind], hint))
     written = {}
-    for what, target in outputs:
+    for what, target, hint in outputs:
         if target is None:
             continue
         key = _identity(target)
         if key in inputs:
             return (f"{what} would overwrite the input {inputs[key]}; nothing was checked "
-                    "(write the copies elsewhere: --save-markers DIR, --output-dir DIR)")
+                    f"({hint})")
         if key in written:
             return (f"{what} and {written[key]} would both be written to {target}; nothing "
                     "was checked")

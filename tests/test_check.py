@@ -793,6 +793,13 @@ def test_copies_onto_an_input_or_onto_each_other_refuse_the_run(cli, files, tmp_
         assert "file " not in result.stdout, what  # no table: nothing was checked
     assert "would overwrite the input " + str(work / "scene.expected.blend") in cli.run(
         work, "--write-expectations").stderr
+    # The hint names only the option that collided.
+    for flags, hint in ((["--write-expectations"], "elsewhere: --output-dir DIR)"),
+                        (["--save-markers", work], "elsewhere: --save-markers DIR)"),
+                        (["--json", work / "scene.blend"], "(give --json another path)")):
+        message = [line for line in cli.run(work, *flags).stderr.splitlines()
+                   if ": error: " in line]
+        assert len(message) == 1 and message[0].endswith(hint), (flags, message)
     assert {name: hashlib.sha256((work / name).read_bytes()).hexdigest()
             for name in os.listdir(work)} == before
     assert not out.exists()
