@@ -10,10 +10,13 @@ passes, 1 when any fails, 2 when any is an error (an error outranks a fail; bad 
 Per file, in its active scene: the cones are the objects addon.cones.read_cone accepts (mesh
 cones, spots, cone empties, marked objects); the line sources are all other meshes and empties
 of the view layer (or only those in --collection), read as the operator reads them (the same
-split_selection / read_lines / solve code). Objects disabled in viewports are left out (they
-are not evaluated); so are collection instances, which are not expanded; each is a note. A file
-with linked libraries that cannot be found is an error. Objects are named by Object.name_full
-(a linked one carries its library: "Cone [lib.blend]"), in the counts and expectations too.
+split_selection / read_lines / solve code). Objects disabled in viewports (their own monitor
+icon, or one on every collection holding them) are left out, even when another object's
+parent, constraint or Boolean modifier makes Blender evaluate them; so are collection
+instances, which are not expanded; each is a note. A file with linked libraries that cannot
+be found, or linked objects that their libraries no longer hold, is an error. Objects are
+named by Object.name_full (a linked one carries its library: "Cone [lib.blend]"), in the
+counts and expectations too.
 The analytic hits are compared with Blender's mesh raycast through addon.raycast.verify_pairs
 (its faceting-aware tolerance, times --tolerance-scale; spots and cone empties against a proxy
 of --proxy-sides sides), and their counts per cone with the scene's stored expectations, if
@@ -32,7 +35,9 @@ Files are never modified. Copies, each written with save_as_mainfile(copy=True):
 where <path> is the file's path relative to the deepest folder holding all the files checked
 (before sharding, so shards agree). A copy or report that would land on any file checked, or
 two that would land on one file, refuse the run before anything is checked (exit code 2), as do
-report paths that cannot be written.
+report paths that cannot be written or empty paths. A refused run, and one that finds no .blend
+file, still writes --json and --junit when their paths are usable: one error row, path
+"(run refused)", with the reason, so that no earlier run's reports are taken for its own.
 
 Safety. Every file is opened in a separate checker process (--jobs of them, each checks many
 files in turn; --isolate: a fresh process per file) with
@@ -91,6 +96,8 @@ MAX_LINES_LISTED = 10
 LOG_LINES, LOG_CHARS = 3, 400
 # Seconds a file may take (--timeout): a file that hangs Blender must not stall a run forever.
 DEFAULT_TIMEOUT = 600.0
+# The path of the one error row of the reports of a run refused before checking anything.
+REFUSED = "(run refused)"
 
 
 HELP_DESCRIPTION = """\
@@ -184,7 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="folders: also the .blend files in their subfolders")
     parser.add_argument("--collection", metavar="NAME",
                         help="line sources only from this collection (cones from the whole "
-                        "scene); a file without it is an error")
+                        "scene); a linked one also as \"NAME [LIBRARY.blend]\"; a file "
+                        "without it, or with several of that name, is an error")
     parser.add_argument("--edge-mode", choices=tuple(EDGE_RANGES), default="SEGMENT",
                         help="a mesh edge is the segment, a ray from its first vertex through "
                         "the second, or the infinite line (default SEGMENT)")
@@ -259,8 +267,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict]]:
-    """(the .blend files, error rows for the arguments and folder entries that are not)."""
-    files, errors = [], []
+    """(the .blend files, error rows for the arguments and folder entries that are not).
+
+    One error row per absolute path, however many arguments lead to it (a folder and a file in
+    it, "x" and "./x"): a run's summary counts each broken input once."""
+    files, errors = [], {}
     for argument in arguments:
         if os.path.isdir(argument):
             for folder, subfolders, names in os.walk(argument):
@@ -273,34 +284,40 @@ def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict
         elif os.path.lexists(argument):
             _take(argument, files, errors)
         else:
-            errors.append(report.error_row(argument, "no such file or folder"))
-    return files, errors
+            _error(errors, argument, "no such file or folder")
+    return files, list(errors.values())
 
 
-def _take(path: str, files: list[str], errors: list[dict]) -> None:
+def _error(errors: dict, path: str, reason: str) -> None:
+    errors.setdefault(os.path.abspath(path), report.error_row(path, reason))
+
+
+def _take(path: str, files: list[str], errors: dict) -> None:
     """path into files if it is a regular file (or a link to one), else an error row: opening
     a FIFO or a device would block its checker process until the timeout."""
     try:
         mode = os.stat(path).st_mode
     except FileNotFoundError:
-        errors.append(report.error_row(path, "broken symbolic link"))
+        _error(errors, path, "broken symbolic link")
         return
     except OSError as exc:
-        errors.append(report.error_row(path, f"cannot be read ({exc.strerror})"))
+        _error(errors, path, f"cannot be read ({exc.strerror})")
         return
     if stat.S_ISREG(mode):
         files.append(path)
     else:
-        errors.append(report.error_row(path, "not a regular file"))
+        _error(errors, path, "not a regular file")
 
 
 def _unique_sorted(files: list[str]) -> list[str]:
+    """Each file once, under its first name in the sorted list: names that are links to one
+    file (symbolic or hard ones) are that file, checked once."""
     # Sorted by absolute path, so that every shard of a job array sees the same list.
     seen, unique = set(), []
     for path in sorted(files, key=os.path.abspath):
-        real = os.path.realpath(path)
-        if real not in seen:
-            seen.add(real)
+        key = _identity(path)
+        if key not in seen:
+            seen.add(key)
             unique.append(path)
     return unique
 
@@ -328,29 +345,27 @@ def _copy_paths(files: list[str], args) -> dict[str, dict]:
 
 
 def _check(args) -> int:
-    if not args.files:
-        build_parser().error("no files given")
-    if args.output_dir and not args.write_expectations:
-        build_parser().error("--output-dir is where --write-expectations writes: give both")
     problem = _report_path_problem(args)
     if problem:
         return _refuse(problem)
     started = time.monotonic()
     files, missing = _expand(args.files, args.recursive)
     files = _unique_sorted(files)
+    problem = _usage_problem(args)
+    if problem:
+        return _refuse(problem, args, files)
     copies = _copy_paths(files, args)
     # Before any file is opened: a copy written over a file that another checker process is
     # reading, or two copies over each other, would silently corrupt the run.
     problem = _output_collision(files, copies, args)
     if problem:
-        return _refuse(problem)
+        return _refuse(problem, args, files)
     # Missing paths are part of the list too: a shard owns them and reports them once.
     items = sorted([(os.path.abspath(p), p, None) for p in files]
                    + [(os.path.abspath(r["path"]), r["path"], r) for r in missing],
                    key=lambda item: item[0])
     if not items:
-        print("no .blend files to check", file=sys.stderr)
-        return 2
+        return _refuse("no .blend files to check", args, files)
     if args.shard:
         k, n = args.shard
         items = items[k - 1::n]
@@ -405,10 +420,34 @@ def _raise_interrupted(signum, frame):
     raise Interrupted
 
 
-def _refuse(message: str) -> int:
-    """A usage error found before checking anything: one line, exit code 2."""
+def _refuse(message: str, args=None, files=()) -> int:
+    """A usage error found before checking anything: one line, exit code 2.
+
+    Given the arguments, the reports are written too, as one error row saying why, unless
+    writing them would replace an input or both are one file: a previous run's reports left in
+    place would be taken (by `merge`, by CI) for this run's."""
     print(f"{_prog()}: error: {message}", file=sys.stderr)
+    if args is not None and _reports_writable(args, files):
+        _write_reports(args, [report.error_row(REFUSED, f"the run was refused: {message}")])
     return 2
+
+
+def _reports_writable(args, files) -> bool:
+    inputs = {_identity(path) for path in files}
+    reports = [_identity(path) for path in (args.json, args.junit) if path]
+    return inputs.isdisjoint(reports) and len(set(reports)) == len(reports)
+
+
+def _usage_problem(args) -> str | None:
+    """What makes the arguments unusable, past what argparse checks (None when they are fine)."""
+    if not args.files:
+        return "no files given"
+    for flag, path in (("--save-markers", args.save_markers), ("--output-dir", args.output_dir)):
+        if path == "":
+            return f"{flag}: the path is empty (give a folder)"
+    if args.output_dir and not args.write_expectations:
+        return "--output-dir is where --write-expectations writes: give both"
+    return None
 
 
 def _report_path_problem(args) -> str | None:
@@ -420,6 +459,10 @@ def _report_path_problem(args) -> str | None:
     for flag, path in (("--json", args.json), ("--junit", args.junit)):
         if path is None:
             continue
+        if path == "":
+            # Else a report that is silently not written (and a "folder" that is the parent of
+            # the current one).
+            return f"{flag}: the path is empty (give a file)"
         if os.path.isdir(path):
             return f"{flag} {path}: is a folder, not a file"
         folder = os.path.dirname(os.path.abspath(path))
@@ -433,8 +476,9 @@ def _report_path_problem(args) -> str | None:
 
 
 def _identity(path: str):
-    """What writing to path would replace: the file there if any (so that a hard link or a
-    symbolic link to an input is that input), else the path with its links resolved."""
+    """Which file path names, to compare paths by: its (st_dev, st_ino) when it exists, so that
+    all names of one file (hard links, symbolic links) are one; else the path with its
+    symbolic links resolved, where a new file would be made."""
     real = os.path.realpath(path)
     try:
         info = os.stat(real)
@@ -446,22 +490,30 @@ def _identity(path: str):
 def _output_collision(files: list[str], copies: dict, args) -> str | None:
     """Why the outputs (copies and reports) cannot all be written: one would replace an input,
     or two would be written to the same file. All files count, not only this shard's: the
-    other shards read theirs at the same time."""
+    other shards read theirs at the same time.
+
+    An output at another name of an input's file counts as that input. Both writers (Blender's
+    save and the report writer) write a temporary file and rename it to the path, so a link
+    there is replaced, not written through; but an input named through a symbolic link to that
+    path would then read the new file, and a copy named after an input is a mistake anyway."""
     inputs = {_identity(path): path for path in files}
-    outputs = [("--json", args.json), ("--junit", args.junit)]
+    outputs = [("--json", args.json, "give --json another path"),
+               ("--junit", args.junit, "give --junit another path")]
     for path, targets in copies.items():
-        for kind, flag in (("markers", "--save-markers"),
-                           ("expectations", "--write-expectations")):
+        for kind, flag, hint in (
+                ("markers", "--save-markers", "write the copies elsewhere: --save-markers DIR"),
+                ("expectations", "--write-expectations",
+                 "write the copies elsewhere: --output-dir DIR")):
             if targets[kind]:
-                outputs.append((f"the {flag} copy of {path}", targets[kind]))
+                outputs.append((f"the {flag} copy of {path}", targets[kind], hint))
     written = {}
-    for what, target in outputs:
+    for what, target, hint in outputs:
         if target is None:
             continue
         key = _identity(target)
         if key in inputs:
             return (f"{what} would overwrite the input {inputs[key]}; nothing was checked "
-                    "(write the copies elsewhere: --save-markers DIR, --output-dir DIR)")
+                    f"({hint})")
         if key in written:
             return (f"{what} and {written[key]} would both be written to {target}; nothing "
                     "was checked")
@@ -753,7 +805,6 @@ def _blender_message(exc: RuntimeError) -> str:
 def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     import numpy as np
 
-    from . import markers
     from .cones import split_selection
     from .lines import read_lines
     from .raycast import verify_pairs
@@ -763,18 +814,11 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     scene = bpy.context.scene
     depsgraph = bpy.context.evaluated_depsgraph_get()
     objects = list(bpy.context.view_layer.objects)
-    # Objects disabled in viewports (their monitor icon or their collection's) are not in the
-    # depsgraph: their matrix_world is not evaluated (the identity after loading in 4.x, the
-    # saved one in 3.4), so they are left out, alike in every version. Hidden ones (the eye
-    # icon) are evaluated and checked.
-    enabled = [obj for obj in objects if obj.evaluated_get(depsgraph) != obj]
+    names = _enabled_in_viewports(bpy.context.view_layer)
+    enabled = [obj for obj in objects if obj.name_full in names]
     cones, bad, others = split_selection(enabled, depsgraph)
     if options.get("collection"):
-        # As Blender stored the name the user typed (cut to its ID name limit).
-        collection = bpy.data.collections.get(markers.stored_name(options["collection"]))
-        if collection is None:
-            raise CheckError(f"no collection named {options['collection']!r}")
-        members = {obj.name_full for obj in collection.all_objects}
+        members = {obj.name_full for obj in _collection(bpy, options["collection"]).all_objects}
         others = [obj for obj in others if obj.name_full in members]
     batches, skipped = read_lines(others, depsgraph, edge_mode=options["edge_mode"],
                                   empty_mode=options["empty_mode"],
@@ -819,23 +863,88 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
                    marker_type=options["marker_type"])
 
 
+def _collection(bpy, name):
+    """The collection --collection NAME names: the one of that name (as Blender stored it, cut
+    to its ID name limit), else the one whose name_full it is ("Set [set.blend]": a linked one,
+    which a local one may share a name with). A name that several collections share is an
+    error naming them: picking one would check other lines than the user meant."""
+    from . import markers
+
+    stored = markers.stored_name(name)
+    named = [c for c in bpy.data.collections if c.name == stored]
+    if len(named) > 1:
+        raise CheckError(f"collection name {name!r} is ambiguous: give one of "
+                         + ", ".join(repr(c.name_full) for c in named))
+    if not named:
+        named = [c for c in bpy.data.collections if c.name_full == name]
+    if not named:
+        raise CheckError(f"no collection named {name!r}")
+    return named[0]
+
+
+def _enabled_in_viewports(view_layer) -> set[str]:
+    """The name_full of each object enabled in viewports: its own monitor icon on, and in a
+    collection reached from the scene's master collection through collections that are
+    neither disabled in viewports nor excluded from the view layer.
+
+    Whether the depsgraph evaluates an object is no test: Blender evaluates a disabled object
+    that another one depends on (a parent, a constraint target, a Boolean modifier's cutter),
+    and such helpers are not part of the scene as the viewport shows it. A disabled object
+    that is not evaluated has no trustworthy matrix_world either (the identity after loading
+    in 4.x, the saved one in 3.4). Hidden objects (the eye icon: hide_get(), a layer
+    collection's hide_viewport) are enabled and checked."""
+    names, stack = set(), [view_layer.layer_collection]
+    while stack:
+        layer = stack.pop()
+        names.update(obj.name_full for obj in layer.collection.objects if not obj.hide_viewport)
+        stack.extend(child for child in layer.children
+                     if not child.exclude and not child.collection.hide_viewport)
+    return names
+
+
 def _refuse_missing_links(bpy):
     """A file whose linked libraries (or objects in them) cannot be loaded has placeholders
     in their place: an error, since what it shows is not the scene."""
-    from .lines import library_missing
+    from .lines import library_missing, library_path
 
     libraries = []
     for library in bpy.data.libraries:
         if library_missing(library):
-            where = bpy.path.abspath(library.filepath, library=library.parent)
-            libraries.append(library.filepath + (f" ({os.path.normpath(where)})"
-                                                 if where != library.filepath else ""))
+            where = library_path(library)
+            libraries.append(library.filepath + (f" ({where})" if where != library.filepath
+                                                 else ""))
     if libraries:
         raise CheckError("linked librar" + ("y" if len(libraries) == 1 else "ies")
                          + " not found: " + ", ".join(libraries))
-    objects = [obj.name_full for obj in bpy.data.objects if getattr(obj, "is_missing", False)]
+    objects = _missing_linked_objects(bpy)
     if objects:
         raise CheckError("linked objects missing from their libraries: " + ", ".join(objects))
+
+
+def _missing_linked_objects(bpy) -> list[str]:
+    """The name_full of each linked object that its library (a file that exists) no longer
+    holds, e.g. renamed or deleted there since the file linked it."""
+    from .lines import library_path
+
+    linked = [obj for obj in bpy.data.objects if obj.library is not None]
+    if "is_missing" in bpy.types.ID.bl_rna.properties:
+        return [obj.name_full for obj in linked if obj.is_missing]
+    # Blender 3.4 has no ID.is_missing, and says nothing: such an object becomes a placeholder
+    # empty at the origin, which would be checked as a line. Ask each library which objects it
+    # holds; load() without a request reads only the names, linking and running nothing.
+    held, missing = {}, []
+    for obj in linked:
+        path = library_path(obj.library)
+        if path not in held:
+            try:
+                with bpy.data.libraries.load(path) as (data_from, _):
+                    held[path] = set(data_from.objects)
+            except OSError as exc:
+                raise CheckError(f"linked library cannot be read: {obj.library.filepath} "
+                                 f"({path}): {exc}") from None
+        if obj.name not in held[path]:
+            missing.append(obj.name_full)
+    return missing
 
 
 def _expectations(scene):

@@ -635,6 +635,17 @@ def test_objects_disabled_in_viewports_are_left_out_in_every_blender(cli, tricky
     assert "skipped 2 objects disabled in viewports" in result.stdout
 
 
+def test_disabled_objects_that_others_depend_on_are_left_out_too(cli, tricky, tmp_path):
+    """A disabled parent, constraint target or Boolean cutter is evaluated (the objects that
+    depend on it need it), but it is no more part of the scene than any disabled object."""
+    result = cli.run(tricky / "depended_on.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    # The 12 edges of "Block", which its Boolean leaves a cube, are lines; the cutter is not.
+    assert (row["status"], row["cones"], row["lines"], row["hits"]) == ("pass", 2, 17, 8)
+    assert "skipped 3 objects disabled in viewports" in result.stdout
+
+
 def test_a_failing_file_keeps_its_note(cli, tricky, tmp_path):
     """What was left out may be why a file fails: the note is shown beside the FAIL too."""
     result = cli.run(tricky / "disabled.blend", "--tolerance-scale", "1e-6", "--junit",
@@ -660,6 +671,29 @@ def test_a_missing_linked_library_is_an_error_naming_it(cli, files, tricky, tmp_
     assert os.path.normpath(tricky / "gone" / "props.blend") in error
 
 
+def test_nested_libraries_are_found_where_blender_looks_and_a_missing_one_is_named(
+        cli, tricky, tmp_path):
+    """Blender keeps a nested library's path relative to the main file, not to the library
+    that links it: resolved against that one's folder (nest/nest/inner/...) it was missing."""
+    result = cli.run(tricky / "nested.blend", tricky / "nested_missing.blend", "--json",
+                     tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    rows = _rows(_report(tmp_path / "r.json"))
+    assert (rows["nested.blend"]["status"], rows["nested.blend"]["hits"]) == ("pass", 2)
+    gone = os.path.normpath(tricky / "nest" / "inner" / "gone.blend")
+    assert rows["nested_missing.blend"]["error"] == (
+        f"linked library not found: //nest/inner/gone.blend ({gone})")
+
+
+def test_a_linked_object_its_library_no_longer_holds_is_an_error(cli, tricky, tmp_path):
+    """Blender 3.4 has no ID.is_missing and puts in a placeholder empty without a word: it
+    must not become a line (a ray from the origin: a hit on each cone) in any Blender."""
+    result = cli.run(tricky / "object_gone.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert _report(tmp_path / "r.json")["files"][0]["error"] == (
+        "linked objects missing from their libraries: Prop [props.blend]")
+
+
 def test_a_linked_object_named_like_a_local_one_is_raycast_and_counted_as_itself(
         cli, tricky, tmp_path):
     """The expectations name the linked cone "Cone [asset_lib.blend]" (Object.name_full)."""
@@ -675,6 +709,21 @@ def test_a_linked_object_named_like_a_local_one_is_raycast_and_counted_as_itself
                if m["check"] == "raycast"]
     assert sorted((m["cone"], m["sides"]) for m in raycast) == [
         ("Cone", 32), ("Cone [asset_lib.blend]", 64)]
+
+
+def test_collection_picks_a_linked_collection_by_its_full_name(cli, tricky, tmp_path):
+    """A local "Set" and a linked "Set [set.blend]": the full name picks the linked one, the
+    plain name is ambiguous (an error naming both), not silently the local one."""
+    linked = cli.run(tricky / "linked_set.blend", "--collection", "Set [set.blend]", "--json",
+                     tmp_path / "linked.json")
+    assert linked.returncode == 0, linked.stdout + linked.stderr
+    row = _report(tmp_path / "linked.json")["files"][0]
+    assert (row["status"], row["lines"], row["hits"]) == ("pass", 1, 2)
+    plain = cli.run(tricky / "linked_set.blend", "--collection", "Set", "--json",
+                    tmp_path / "plain.json")
+    assert plain.returncode == 2, plain.stdout + plain.stderr
+    assert _report(tmp_path / "plain.json")["files"][0]["error"] == (
+        "collection name 'Set' is ambiguous: give one of 'Set', 'Set [set.blend]'")
 
 
 def test_collection_instances_are_not_lines_and_are_noted(cli, tricky, tmp_path):
@@ -701,15 +750,20 @@ def test_a_folder_takes_regular_blend_files_of_any_case_and_reports_the_others(c
     os.mkfifo(scan / "fifo.blend")  # opening it would block a checker until the timeout
     os.symlink(scan / "nowhere.blend", scan / "broken.blend")
     os.symlink(scan / "UPPER.BLEND", scan / "link.blend")
-    result = cli.run(scan, scan / "fifo.blend", "--timeout", "60", "--json", tmp_path / "r.json")
+    os.link(scan / "UPPER.BLEND", scan / "hard.blend")
+    # Given again, directly and by other spellings of their paths, each is still one row.
+    result = cli.run(scan, scan / "fifo.blend", f"{scan}/./fifo.blend", scan / "broken.blend",
+                     tmp_path / "gone.blend", f"{tmp_path}//gone.blend", "--timeout", "60",
+                     "--json", tmp_path / "r.json")
     assert result.returncode == 2, result.stdout + result.stderr
     report = _report(tmp_path / "r.json")
     errors = sorted((os.path.basename(r["path"]), r["error"]) for r in report["files"]
                     if r["status"] == "error")
     assert errors == [("broken.blend", "broken symbolic link"),
                       ("fifo.blend", "not a regular file"),
-                      ("fifo.blend", "not a regular file")]
-    # link.blend is UPPER.BLEND again: checked once, under its first name in the sorted list.
+                      ("gone.blend", "no such file or folder")]
+    # link.blend and hard.blend are UPPER.BLEND again: checked once, under its first name in
+    # the sorted list.
     assert [os.path.basename(r["path"]) for r in report["files"] if r["status"] == "pass"] == [
         "UPPER.BLEND"]
 
@@ -739,9 +793,73 @@ def test_copies_onto_an_input_or_onto_each_other_refuse_the_run(cli, files, tmp_
         assert "file " not in result.stdout, what  # no table: nothing was checked
     assert "would overwrite the input " + str(work / "scene.expected.blend") in cli.run(
         work, "--write-expectations").stderr
+    # The hint names only the option that collided.
+    for flags, hint in ((["--write-expectations"], "elsewhere: --output-dir DIR)"),
+                        (["--save-markers", work], "elsewhere: --save-markers DIR)"),
+                        (["--json", work / "scene.blend"], "(give --json another path)")):
+        message = [line for line in cli.run(work, *flags).stderr.splitlines()
+                   if ": error: " in line]
+        assert len(message) == 1 and message[0].endswith(hint), (flags, message)
     assert {name: hashlib.sha256((work / name).read_bytes()).hexdigest()
             for name in os.listdir(work)} == before
     assert not out.exists()
+
+
+def _refused_reports(tmp_path, reason):
+    """The JSON and JUnit reports of a refused run: one error row each, giving the reason."""
+    rows = _report(tmp_path / "r.json")["files"]
+    assert [(row["path"], row["status"]) for row in rows] == [("(run refused)", "error")]
+    assert rows[0]["error"].startswith("the run was refused: ") and reason in rows[0]["error"]
+    suite = ET.parse(tmp_path / "r.xml").getroot()
+    assert (suite.get("tests"), suite.get("errors")) == ("1", "1")
+
+
+def test_a_refused_run_replaces_the_reports_of_the_run_before(cli, files, tmp_path):
+    """Left in place, a good run's reports would make a refused run look like a pass to CI and
+    to merge."""
+    folder, _ = files
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(folder / "good.blend", work / "scene.blend")
+    reports = ["--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml"]
+    nothing = tmp_path / "nothing"
+    nothing.mkdir()
+    refusals = {
+        "would overwrite the input": [work, "--save-markers", work],
+        "no .blend files to check": [nothing],
+        "--output-dir is where --write-expectations writes": [work, "--output-dir",
+                                                              tmp_path / "out"],
+        "--save-markers: the path is empty": [work, "--save-markers", ""],
+    }
+    for reason, flags in refusals.items():
+        assert cli.run(work, *reports).returncode == 0
+        result = cli.run(*flags, *reports)
+        assert result.returncode == 2, (reason, result.stdout + result.stderr)
+        assert reason in result.stderr, (reason, result.stderr)
+        _refused_reports(tmp_path, reason)
+        merged = cli.run("merge", tmp_path / "r.json")
+        assert merged.returncode == 2 and "the run was refused: " in merged.stdout, reason
+    # A report that would replace an input is not written, not even to say why.
+    before = hashlib.sha256((work / "scene.blend").read_bytes()).hexdigest()
+    assert cli.run(work, "--junit", work / "scene.blend").returncode == 2
+    assert hashlib.sha256((work / "scene.blend").read_bytes()).hexdigest() == before
+
+
+def test_empty_paths_are_usage_errors(cli, files, tmp_path):
+    folder, _ = files
+    good = folder / "good.blend"
+    for flags in ([good, "--json", ""], [good, "--junit", ""], [good, "--save-markers", ""],
+                  [good, "--write-expectations", "--output-dir", ""],
+                  ["merge", tmp_path / "x.json", "--json", ""]):
+        result = cli.run(*flags)
+        assert result.returncode == 2, (flags, result.stdout + result.stderr)
+        errors = [line for line in result.stderr.splitlines() if ": error: " in line]
+        flag = next(f for f in flags if str(f).startswith("--") and f != "--write-expectations")
+        kind = "file" if flag in ("--json", "--junit") else "folder"
+        assert len(errors) == 1 and errors[0].endswith(
+            f": error: {flag}: the path is empty (give a {kind})"), (flags, result.stderr)
+        assert "file " not in result.stdout  # nothing was checked
+    assert not (folder / "good.expected.blend").exists()
 
 
 def test_report_paths_that_cannot_be_written_are_refused_before_the_run(cli, files, tmp_path):

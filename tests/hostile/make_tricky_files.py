@@ -1,6 +1,7 @@
-"""Build the scenes the batch checker once got wrong without a word: disabled objects, a
-missing library, a name shared by a local and a linked object, a collection instance, several
-scenes.
+"""Build the scenes the batch checker once got wrong without a word: disabled objects (also
+ones that others depend on), a missing library (also a nested one), a library that lost an
+object, a name shared by a local and a linked object or collection, a collection instance,
+several scenes.
 
     python tests/hostile/make_tricky_files.py OUT_DIR                           (a Python with bpy)
     blender --background --factory-startup --python tests/hostile/make_tricky_files.py -- OUT_DIR
@@ -10,14 +11,31 @@ Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"C
 - disabled.blend: the pointer disabled in viewports, and a collection disabled in viewports
   holding an empty whose ray would cross the cone; "Lines" hidden with the eye icon, which is
   still checked. Expected {"Cone": 4, "Spot": 2}.
+- depended_on.blend: plus three objects disabled in viewports that Blender still evaluates,
+  since others depend on them: "Rig", an empty at (0.2, 0, -5) that is the pointer's parent;
+  "Target", an empty at (-0.2, 0, -5), the target of a Copy Rotation constraint on "Lines"
+  (it changes nothing: both are unrotated); "Cutter", an edge along x at z = 0.1, the operand
+  of a Boolean modifier on "Block", a cube at (30, 0, 0) that it does not reach (12 edges, no
+  hits). As lines they would add 6 hits on the cone (two each) and 2 on the spot (the rays
+  along +Z enter its infinite cone high up). Expected as good.blend.
 - instanced.blend: plus an empty instancing a collection that holds another cone; the empty,
   at (0.2, 0, -5), would cross the cone twice as a ray along +Z. Expected as good.blend.
 - two_scenes.blend: good.blend's scene "Layout", active, and an empty scene "Edit".
 - name_clash.blend: a local "Cone" at (5, 0, 0) and a linked "Cone" (64 sides, radius 2,
   depth 3, at the origin) from lib/asset_lib.blend, and "Beam", one edge along x at z = 0
   crossing both twice. Expected {"Cone": 2, "Cone [asset_lib.blend]": 2}.
+- linked_set.blend: a cone, a collection "Set" linked from set/set.blend (an edge along x at
+  z = 0: two hits) and a local collection also called "Set" (an edge at z = 5 that misses).
+  Expected {"Cone": 2}.
 - missing_library.blend: good.blend's scene plus an empty linked from gone/props.blend, which
   is deleted after saving.
+- object_gone.blend: good.blend's scene plus an empty "Prop" linked from props/props.blend,
+  which is then saved again holding only "Renamed": the library is there, the object is not.
+- nested.blend: a cone and "Holder", linked from nest/outer.blend, whose mesh (an edge along x
+  at z = 0, two hits) outer.blend links from nest/inner/beam.blend: a nested library.
+  Expected {"Cone": 2}.
+- nested_missing.blend: the same through nest/outer_gone.blend, whose mesh comes from
+  nest/inner/gone.blend, which is deleted after saving.
 """
 
 import math
@@ -45,6 +63,24 @@ def disabled(out):
     off.hide_viewport = True
     bpy.data.objects["Lines"].hide_set(True)
     scenes.save(os.path.join(out, "disabled.blend"), {**EXPECTED, "Cone": 4})
+
+
+def depended_on(out):
+    scene_with_cones()
+    pointer = bpy.data.objects["Pointer"]
+    rig = scenes.add_empty("Rig", location=(0.2, 0, -5))
+    pointer.parent = rig
+    pointer.matrix_parent_inverse = rig.matrix_world.inverted()  # the pointer stays put
+    target = scenes.add_empty("Target", location=(-0.2, 0, -5))
+    bpy.data.objects["Lines"].constraints.new("COPY_ROTATION").target = target
+    cutter = scenes.add_edges("Cutter", [(-3, 0, 0.1)], [(3, 0, 0.1)])
+    bpy.ops.mesh.primitive_cube_add(location=(30, 0, 0))
+    bpy.context.object.name = "Block"
+    bpy.context.object.modifiers.new("Cut", "BOOLEAN").object = cutter
+    bpy.context.view_layer.update()
+    for obj in (rig, target, cutter):
+        obj.hide_viewport = True
+    scenes.save(os.path.join(out, "depended_on.blend"), EXPECTED)
 
 
 def instanced(out):
@@ -77,6 +113,24 @@ def name_clash(out):
                 {"Cone": 2, "Cone [asset_lib.blend]": 2})
 
 
+def linked_set(out):
+    library = os.path.join(out, "set", "set.blend")
+    os.makedirs(os.path.dirname(library), exist_ok=True)
+    scenes.reset().collection.children.link(bpy.data.collections.new("Set"))
+    scenes.move_to_collection(scenes.add_edges("SetBeam", [(-3, 0, 0)], [(3, 0, 0)]),
+                              bpy.data.collections["Set"])
+    scenes.save(library)
+    scene = scenes.reset()
+    scenes.add_cone("Cone")
+    with bpy.data.libraries.load(library, link=True, relative=True) as (_, into):
+        into.collections = ["Set"]
+    scene.collection.children.link(into.collections[0])
+    local = bpy.data.collections.new("Set")
+    scene.collection.children.link(local)
+    scenes.move_to_collection(scenes.add_edges("LocalBeam", [(-3, 0, 5)], [(3, 0, 5)]), local)
+    scenes.save(os.path.join(out, "linked_set.blend"), {"Cone": 2})
+
+
 def missing_library(out):
     library = os.path.join(out, "gone", "props.blend")
     os.makedirs(os.path.dirname(library), exist_ok=True)
@@ -89,9 +143,48 @@ def missing_library(out):
     os.remove(library)
 
 
+def object_gone(out):
+    library = os.path.join(out, "props", "props.blend")
+    os.makedirs(os.path.dirname(library), exist_ok=True)
+    scenes.reset()
+    scenes.add_empty("Prop", location=(0.3, 0, 3), rotation=(math.pi, 0, 0))
+    scenes.save(library)
+    scene_with_cones()
+    scenes.link_objects(library, "Prop")
+    scenes.save(os.path.join(out, "object_gone.blend"), {**EXPECTED, "Cone": 8})
+    scenes.reset()
+    scenes.add_empty("Renamed", location=(0.3, 0, 3), rotation=(math.pi, 0, 0))
+    scenes.save(library)
+
+
+def _nested(out, name, outer, inner):
+    """out/name.blend linking "Holder" from outer, whose mesh outer links from inner."""
+    outer, inner = os.path.join(out, "nest", outer), os.path.join(out, "nest", "inner", inner)
+    os.makedirs(os.path.dirname(inner), exist_ok=True)
+    scenes.reset()
+    scenes.add_edges("Beam", [(-3, 0, 0)], [(3, 0, 0)])
+    scenes.save(inner)
+    scenes.reset()
+    with bpy.data.libraries.load(inner, link=True, relative=True) as (_, into):
+        into.meshes = ["Beam"]
+    scenes.link(bpy.data.objects.new("Holder", into.meshes[0]))
+    scenes.save(outer)
+    scenes.reset()
+    scenes.add_cone("Cone")
+    scenes.link_objects(outer, "Holder")
+    scenes.save(os.path.join(out, name), {"Cone": 2})
+    return inner
+
+
+def nested(out):
+    _nested(out, "nested.blend", "outer.blend", "beam.blend")
+    os.remove(_nested(out, "nested_missing.blend", "outer_gone.blend", "gone.blend"))
+
+
 def main(out):
     os.makedirs(out, exist_ok=True)
-    for build in (disabled, instanced, two_scenes, name_clash, missing_library):
+    for build in (disabled, depended_on, instanced, two_scenes, name_clash, linked_set,
+                  missing_library, object_gone, nested):
         build(out)
 
 
