@@ -4,7 +4,8 @@
 
 For 1M random rays against one cone it prints lines per second (median of several runs) and the
 ratio to intersect on the infinite cone, for: intersect on an infinite cone, a capped frustum and
-an open finite cone; a per-line pure-Python loop over the same maths; a plain C loop (compiled
+an open finite cone; a per-line pure-Python loop over the same maths; the bare quadratic in
+numpy without error bounds or case analysis (a floor for intersect); a plain C loop (compiled
 here with cc -O2, called through ctypes); and mathutils' BVHTree.ray_cast (first hit only) on a
 32- and a 256-sided closed mesh cone when bpy imports. Then the peak memory that tracemalloc sees
 during intersect for 1M and 10M lines, beside the size of the output arrays: the difference is
@@ -56,6 +57,7 @@ ROW_NAMES = (
     "intersect, capped frustum",
     "intersect, open finite cone",
     "pure Python loop, infinite cone",
+    "bare numpy, no error bounds, inf",
     "C loop -O2, 1 thread, infinite cone",
     "C loop -O2, 2 threads, infinite cone",
     "BVHTree.ray_cast, 32-sided cone",
@@ -147,6 +149,68 @@ def python_loop(cone: Cone, origins, directions, t_min=0.0, t_max=math.inf):
         kept = [r for r in roots if g0 + g1 * r >= 0.0 and t_min <= r <= t_max]
         out.append((kept[0] if kept else None, kept[1] if len(kept) > 1 else None))
     return out
+
+
+# --- 2b. the same maths in numpy, without error bounds or case analysis ----------------------
+
+def bare_numpy(cone: Cone, origins, directions, t_min=0.0, t_max=math.inf, chunk=16384):
+    """What numpy costs for the bare quadratic, as a floor for intersect: per chunk of rows,
+    coefficients, discriminant, both roots, nappe and t-range, every result into a reused
+    scratch row (no temporaries), for a cone whose axis is +-z (the benchmark's). Exact
+    comparisons and no error bounds, like the C loop; returns the hit counts."""
+    assert abs(cone.axis[2]) == 1.0, "the floor is written for an axis along z"
+    n = len(origins)
+    count = np.empty(n, dtype=np.int8)
+    v, k2, up = cone.vertex, cone.slope**2, cone.axis[2]
+    w = np.empty((10, chunk + 8))  # padded: rows a multiple of 4 kB apart alias in the CPU
+    ok = np.empty((3, chunk), dtype=bool)
+    for s in range(0, n, chunk):
+        p, d = origins[s:s + chunk], directions[s:s + chunk]
+        m = len(p)
+        x, y, z, dz, c0, c1, c2, sq, r, a = (row[:m] for row in w)
+        hit, tmp, other = (row[:m] for row in ok)
+        np.subtract(p[:, 0], v[0], out=x)
+        np.subtract(p[:, 1], v[1], out=y)
+        np.subtract(p[:, 2], v[2], out=z)
+        z *= up  # heights along the axis
+        np.multiply(d[:, 2], up, out=dz)
+        dx, dy = d[:, 0], d[:, 1]
+        np.multiply(dz, dz, out=c2)
+        c2 *= k2
+        np.multiply(dx, dx, out=a)
+        c2 -= a
+        np.multiply(dy, dy, out=a)
+        c2 -= a
+        np.multiply(dz, z, out=c1)
+        c1 *= k2
+        np.multiply(dx, x, out=a)
+        c1 -= a
+        np.multiply(dy, y, out=a)
+        c1 -= a
+        np.multiply(z, z, out=c0)
+        c0 *= k2
+        np.multiply(x, x, out=a)
+        c0 -= a
+        np.multiply(y, y, out=a)
+        c0 -= a
+        np.multiply(c1, c1, out=sq)
+        np.multiply(c0, c2, out=a)
+        sq -= a
+        with np.errstate(invalid="ignore"):
+            np.sqrt(sq, out=sq)  # NaN where delta < 0: no root
+        for sign, out in ((-1.0, hit), (1.0, other)):
+            np.multiply(sq, sign, out=r)
+            r -= c1
+            r /= c2
+            np.multiply(r, dz, out=a)
+            a += z
+            np.greater_equal(a, 0.0, out=out)  # on the upper nappe
+            np.greater_equal(r, t_min, out=tmp)
+            out &= tmp
+            np.less_equal(r, t_max, out=tmp)
+            out &= tmp
+        np.add(hit.view(np.int8), other.view(np.int8), out=count[s:s + m])
+    return count
 
 
 # --- 3. the plain compiled loop --------------------------------------------------------------
@@ -330,8 +394,14 @@ def run_speed(sizes: Sizes, workdir: Path) -> list[Row]:
     rows.append(Row(ROW_NAMES[3], n_py / seconds, hit_fraction(count),
                     f"(on {n_py:,} rays; counts agree with intersect on {100 * agree:.2f}%)"))
 
+    count = bare_numpy(INFINITE, origins, directions)
+    seconds = median_time(lambda: bare_numpy(INFINITE, origins, directions), sizes.repeats)
+    agree = np.mean(count == reference)
+    rows.append(Row(ROW_NAMES[4], sizes.lines / seconds, hit_fraction(count),
+                    f"(counts agree with intersect on {100 * agree:.2f}%)"))
+
     c_loop = build_c_loop(workdir)
-    for name, threads in zip(ROW_NAMES[4:6], (1, 2), strict=True):
+    for name, threads in zip(ROW_NAMES[5:7], (1, 2), strict=True):
         if isinstance(c_loop, str):
             rows.append(Row(name, note=c_loop))
             continue
@@ -348,14 +418,14 @@ def run_speed(sizes: Sizes, workdir: Path) -> list[Row]:
         from mathutils.bvhtree import BVHTree
     except ImportError as exc:
         rows += [Row(name, note=f"bpy/mathutils not importable ({exc})")
-                 for name in ROW_NAMES[6:]]
+                 for name in ROW_NAMES[7:]]
         return rows
     n_bvh = sizes.bvh_lines
     # Vectors made outside the timing: the loop measures ray_cast calls, not conversions.
     o_vec = [Vector(x) for x in origins[:n_bvh].tolist()]
     d_vec = [Vector(x) for x in directions[:n_bvh].tolist()]
     capped = intersect(CAPPED_CONE, origins[:n_bvh], directions[:n_bvh], 0.0, math.inf).count
-    for name, sides in zip(ROW_NAMES[6:], (32, 256), strict=True):
+    for name, sides in zip(ROW_NAMES[7:], (32, 256), strict=True):
         verts, polys = mesh_cone(sides)
         tree = BVHTree.FromPolygons(verts.tolist(), polys)
         n_hit = bvh_first_hits(tree, o_vec, d_vec)

@@ -32,3 +32,11 @@ def test_the_workspace_of_intersect_does_not_grow_with_the_number_of_lines():
             peak, outputs = bench_solver.traced_peak(cone, origins, directions)
             work.append(peak - outputs)
         assert work[1] <= work[0] + 2**20, (cone, to_apex, work)
+
+
+def test_the_bare_numpy_floor_does_the_same_job_on_generic_rays():
+    # A floor is only a floor if it answers the same question: hit counts of random rays.
+    origins, directions = bench_solver.make_rays(50_000, seed=7)
+    floor = bench_solver.bare_numpy(bench_solver.INFINITE, origins, directions, chunk=4096)
+    exact = bench_solver.intersect(bench_solver.INFINITE, origins, directions, 0.0, np.inf)
+    assert np.mean(floor == exact.count) > 0.9999
