@@ -877,6 +877,15 @@ def _finish(cone: Cone, g: _Rows):
     e_r2 = err_f(r2) / (2.0 * sq)
     e_dbl = (err1 + np.abs(r_dbl) * err2) / np.abs(c2)
     e_lin = err_f(r_lin) / (2.0 * np.abs(c1)) if linear.any() else np.zeros_like(c1)
+    # A case-4 root known to less than its own distance from the base is no root: within its
+    # error c1 may be 0 as well (case 5, the line beside a generator, or 6, on it), and a
+    # crossing put there could be anywhere (h = 2.5e8 on a cone of height 1, once its error
+    # widened the height test).
+    vague = linear & ~(e_lin < np.abs(r_lin))
+    if vague.any():
+        zero1 = zero1 | vague
+        generator = zero2 & zero1 & zero0
+        linear = linear & ~vague
 
     def height_ok(tau, e_tau):
         """Whether h(tau) is in [h_min, height], within the error of h and of tau itself."""
@@ -982,8 +991,11 @@ def _finish(cone: Cone, g: _Rows):
             half_lo = np.where(up, 0.0, -inf)  # adding these turns a root into its half-line
             half_hi = np.where(up, inf, 0.0)
             lin_up = c1 * dz > 0.0  # the F >= 0 side of a case-4 root runs up the upper nappe
+            # On the upper nappe within the height's error: that of -c1/c2, or, near the vertex,
+            # that of the vertex's own parameter when it is smaller (a double root known only
+            # to far more, a line hugging the side near the apex, is no touch on the mirror).
             touch = z0 + r_dbl * dz >= -(err_len + _SAFETY * np.abs(r_dbl) * e_d
-                                         + np.abs(dz) * e_dbl)
+                                         + np.abs(dz) * np.fmin(e_dbl, e_v))
             cases = [(generator, tau_v + half_lo, tau_v + half_hi, e_v),
                      (linear & lin_up, np.where(c1 > 0.0, r_lin, -inf),
                       np.where(c1 > 0.0, inf, r_lin), e_lin),
@@ -1052,7 +1064,10 @@ def _finish(cone: Cone, g: _Rows):
         e_touch = np.where(c2 > 0.0, e_up, e_touch)
         dbl_hit = double & height_ok(r_touch, e_touch) & in_range(r_touch, e_touch)
         kind[dbl_hit] = np.where(c2[dbl_hit] < 0.0, Kind.TANGENT, Kind.CROSSING)
-        res0[dbl_hit] = r_touch[dbl_hit]
+        # (Put on the surface: a touch let in by its own large error is reported where the line
+        # meets the slab, not a tenth of the cone beyond it; within the error of the slab's end,
+        # a nearly level line's, it stays where it is better known.)
+        res0[dbl_hit] = np.clip(r_touch, s_lo - es_lo, s_hi + es_hi)[dbl_hit]
 
         # c2 > 0: one root per nappe, exactly; the lower one is the mirror's, however close to
         # the vertex (on a near-flat cone it is within the height tolerance of 0 far from it).

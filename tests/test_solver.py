@@ -284,6 +284,51 @@ def test_short_chord_near_the_rim_of_a_line_close_to_a_generator():
     np.testing.assert_allclose(hits.t[0], [1.0, 1.0000033541858251], rtol=1e-12)
 
 
+# Found by review: lines in a generator's tangent plane, a hair from parallel to it. Taken as
+# parallel (case 4), their one root was far off and known to less than its distance, and its
+# error let it through the height test: a CROSSING at h = 2.5e8 on a cone of height 1.
+@pytest.mark.parametrize(("cone", "p", "d", "lo"), [
+    ({"height": 1.0, "capped": False}, (0, 0.5, 0), (1, 1e-9, 1), -INF),
+    ({"height": 1.0, "capped": False}, (0, 0.5, 0), (1, -1e-9, 1), 0.0),
+    ({"height": INF, "h_min": 0.2, "capped": False}, (0, 0.5, 0), (1, 1e-9, 1), -INF),
+    ({"height": 10.0, "h_min": 2.0, "capped": False}, (0, 0.5, 0), (1, 1e-7, 1), -INF),
+    ({"height": 1.0, "h_min": 0.2}, (0, 0.01, 0), (1, -1e-7, 1), -INF),  # 5e-5 off the rim
+    ({"height": 1.0, "h_min": 0.2}, (0, 1e-4, 0), (1, -1e-9, 1), -INF),  # 5e-9 off the rim
+])
+def test_line_nearly_along_a_generator_in_its_tangent_plane_misses(cone, p, d, lo):
+    # F = z^2 - x^2 - y^2 = -(y0 + eps t)^2 <= 0 on these lines (angle pi/4): their only
+    # touch is at t = -y0/eps, on the mirror nappe or far beyond the height.
+    hits = intersect(Cone((0, 0, 0), (0, 0, 1), math.pi / 4, **cone), p, d, lo)
+    assert (hits.kind[0], hits.count[0]) == (Kind.NONE, 0), hits.t[0]
+
+
+def test_touch_let_in_by_its_error_is_reported_on_the_surface():
+    # A line hugging the side of a thin open frustum: its double root lies 0.1 below h_min,
+    # known only to more than that; reported, it is on the rim, not below it.
+    cone = Cone([0.012127196426290015, 0.0034955040640112065, -0.007643693586969806],
+                [0, 1, 0], 0.9624460961361229, height=8.038636559342871,
+                h_min=7.845275356717568, capped=False)
+    p = np.array([-0.4916621662869892, -5.011815977333226, 7.175797693121833])
+    d = np.array([0.006083685778879523, 0.06055751183646248, -0.08673660719020303])
+    hits = intersect(cone, p, d, 0.0, INF)
+    for t in hits.t[0, :hits.count[0]]:
+        h = (p + t * d - cone.vertex) @ cone.axis
+        assert cone.h_min - 1e-9 <= h <= cone.height + 1e-9
+
+
+def test_line_hugging_the_side_near_the_apex_has_no_touch_on_the_mirror():
+    # 1.7e-8 from the apex, nearly along a generator: its extremum of F lies on the mirror
+    # nappe, 0.006 from the solid; no touch there (a 60-digit evaluation: no common point).
+    cone = Cone([0.1710165319891692, 0.09329127542648762, -0.20678324103017198],
+                [0.9095727299796026, -0.052891782563297886, 0.006103697438950166],
+                1.0345570840215859)
+    p = [0.0407000382840538, 0.3393393364139557, -0.1620211655962308]
+    d = [0.8432792785376241, -1.592179382909833, -0.2896557111244573]
+    for capped in (True, False):
+        hits = intersect(Cone(cone.vertex, cone.axis, cone.angle, capped=capped), p, d, 0, 1)
+        assert (hits.kind[0], hits.count[0]) == (Kind.NONE, 0), hits.t[0]
+
+
 # Case 5: c2 = c1 = 0, c0 != 0 (the 2000 text says "c2 != 0" here).
 @pytest.mark.parametrize("cone", [FINITE, INFINITE, OPEN])
 def test_parallel_to_a_generator_beside_it_misses(place, cone):
