@@ -1062,12 +1062,15 @@ def _finish(cone: Cone, g: _Rows):
 
         r_touch = np.where(c2 > 0.0, r_up, r_touch)
         e_touch = np.where(c2 > 0.0, e_up, e_touch)
-        dbl_hit = double & height_ok(r_touch, e_touch) & in_range(r_touch, e_touch)
+        # A touch is reported on the slab: one let in by its own large error where the line
+        # meets the slab, not a tenth of the cone beyond it (within the error of the slab's
+        # end, a nearly level line's, it stays where it is better known); a level line outside
+        # the slab (its clipped touch infinite) has none.
+        on_slab = np.clip(r_touch, s_lo - es_lo, s_hi + es_hi)
+        dbl_hit = (double & np.isfinite(on_slab) & height_ok(r_touch, e_touch)
+                   & in_range(r_touch, e_touch))
         kind[dbl_hit] = np.where(c2[dbl_hit] < 0.0, Kind.TANGENT, Kind.CROSSING)
-        # (Put on the surface: a touch let in by its own large error is reported where the line
-        # meets the slab, not a tenth of the cone beyond it; within the error of the slab's end,
-        # a nearly level line's, it stays where it is better known.)
-        res0[dbl_hit] = np.clip(r_touch, s_lo - es_lo, s_hi + es_hi)[dbl_hit]
+        res0[dbl_hit] = on_slab[dbl_hit]
 
         # c2 > 0: one root per nappe, exactly; the lower one is the mirror's, however close to
         # the vertex (on a near-flat cone it is within the height tolerance of 0 far from it).
