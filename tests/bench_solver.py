@@ -153,6 +153,15 @@ def python_loop(cone: Cone, origins, directions, t_min=0.0, t_max=math.inf):
 
 # --- 2b. the same maths in numpy, without error bounds or case analysis ----------------------
 
+def _cone_form(u, v, k2, out, scratch):
+    """k^2 u_z v_z - u_x v_x - u_y v_y (the cone's quadratic form, axis z) into out."""
+    np.multiply(u[2], v[2], out=out)
+    out *= k2
+    for i in (0, 1):
+        np.multiply(u[i], v[i], out=scratch)
+        out -= scratch
+
+
 def bare_numpy(cone: Cone, origins, directions, t_min=0.0, t_max=math.inf, chunk=16384):
     """What numpy costs for the bare quadratic, as a floor for intersect: per chunk of rows,
     coefficients, discriminant, both roots, nappe and t-range, every result into a reused
@@ -175,24 +184,9 @@ def bare_numpy(cone: Cone, origins, directions, t_min=0.0, t_max=math.inf, chunk
         z *= up  # heights along the axis
         np.multiply(d[:, 2], up, out=dz)
         dx, dy = d[:, 0], d[:, 1]
-        np.multiply(dz, dz, out=c2)
-        c2 *= k2
-        np.multiply(dx, dx, out=a)
-        c2 -= a
-        np.multiply(dy, dy, out=a)
-        c2 -= a
-        np.multiply(dz, z, out=c1)
-        c1 *= k2
-        np.multiply(dx, x, out=a)
-        c1 -= a
-        np.multiply(dy, y, out=a)
-        c1 -= a
-        np.multiply(z, z, out=c0)
-        c0 *= k2
-        np.multiply(x, x, out=a)
-        c0 -= a
-        np.multiply(y, y, out=a)
-        c0 -= a
+        _cone_form((dx, dy, dz), (dx, dy, dz), k2, c2, a)
+        _cone_form((dx, dy, dz), (x, y, z), k2, c1, a)
+        _cone_form((x, y, z), (x, y, z), k2, c0, a)
         np.multiply(c1, c1, out=sq)
         np.multiply(c0, c2, out=a)
         sq -= a
