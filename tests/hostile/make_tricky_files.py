@@ -131,27 +131,26 @@ def linked_set(out):
     scenes.save(os.path.join(out, "linked_set.blend"), {"Cone": 2})
 
 
-def missing_library(out):
-    library = os.path.join(out, "gone", "props.blend")
+def _linking_a_prop(out, folder, name):
+    """out/NAME: the cones' scene with the empty "Prop" (a ray into the mesh cone) linked from
+    out/FOLDER/props.blend, its expectations counting the prop's hits; returns the library."""
+    library = os.path.join(out, folder, "props.blend")
     os.makedirs(os.path.dirname(library), exist_ok=True)
     scenes.reset()
     scenes.add_empty("Prop", location=(0.3, 0, 3), rotation=(math.pi, 0, 0))
     scenes.save(library)
     scene_with_cones()
     scenes.link_objects(library, "Prop")
-    scenes.save(os.path.join(out, "missing_library.blend"), {**EXPECTED, "Cone": 8})
-    os.remove(library)
+    scenes.save(os.path.join(out, name), {**EXPECTED, "Cone": 8})
+    return library
+
+
+def missing_library(out):
+    os.remove(_linking_a_prop(out, "gone", "missing_library.blend"))
 
 
 def object_gone(out):
-    library = os.path.join(out, "props", "props.blend")
-    os.makedirs(os.path.dirname(library), exist_ok=True)
-    scenes.reset()
-    scenes.add_empty("Prop", location=(0.3, 0, 3), rotation=(math.pi, 0, 0))
-    scenes.save(library)
-    scene_with_cones()
-    scenes.link_objects(library, "Prop")
-    scenes.save(os.path.join(out, "object_gone.blend"), {**EXPECTED, "Cone": 8})
+    library = _linking_a_prop(out, "props", "object_gone.blend")
     scenes.reset()
     scenes.add_empty("Renamed", location=(0.3, 0, 3), rotation=(math.pi, 0, 0))
     scenes.save(library)
