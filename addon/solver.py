@@ -858,6 +858,10 @@ def _finish(cone: Cone, g: _Rows):
 
     grad_scale = 2.0 * k * math.sqrt(1.0 + k2)
 
+    def f_at(tau):
+        """F at X(tau), from the coefficients (err_f bounds its error)."""
+        return c0 + tau * (2.0 * c1 + c2 * tau)
+
     def err_f(tau):
         """Error bound of F at the root X(tau): the inputs' errors act through the gradient of
         F there, |grad F| = 2 k sqrt(1 + k^2) |h| on the surface, which vanishes at the vertex,
@@ -910,7 +914,7 @@ def _finish(cone: Cone, g: _Rows):
     # close to a generator), and a segment ending short of the apex would take the touch.
     at_vertex = double & (e_v < e_dbl)
     if at_vertex.any():
-        f_v = c0 + tau_v * (2.0 * c1 + c2 * tau_v)
+        f_v = f_at(tau_v)
         off = err_len + _SAFETY * np.abs(tau_v) * e_d  # (err_f is first order: 0 at the vertex)
         at_vertex &= np.abs(f_v) <= err_f(tau_v) + off * off
         r_dbl = np.where(at_vertex, tau_v, r_dbl)
@@ -964,7 +968,7 @@ def _finish(cone: Cone, g: _Rows):
                                         | (r_dbl > s_hi + (es_hi + e_dbl)))
         if beyond.any():
             at_cap = np.clip(r_dbl, s_lo, s_hi)
-            f_cap = c0 + at_cap * (2.0 * c1 + c2 * at_cap)
+            f_cap = f_at(at_cap)
             # (A level line outside the slab has no crossing: at_cap is infinite there.)
             graze = beyond & np.isfinite(at_cap) & (np.abs(f_cap) <= err_f(at_cap))
             r_touch = np.where(graze, at_cap, r_dbl)
