@@ -1055,10 +1055,22 @@ def _finish(cone: Cone, g: _Rows):
         kind = np.zeros(n, dtype=np.int8)
         res0 = np.full(n, np.nan)
         res1 = np.full(n, np.nan)
-        # Case 6: the generator's upper half, within the slab and the line's range.
-        a = np.maximum(np.maximum(tau_v + np.where(up, 0.0, -inf), s_lo), tau_lo)
-        b = np.minimum(np.minimum(tau_v + np.where(up, inf, 0.0), s_hi), tau_hi)
-        _put_segments(kind, res0, res1, generator, a, b, e_v)
+        # Case 6: the generator's upper half, within the slab and the line's range. Each end
+        # has the error of what makes it: the vertex, a cap plane (crossed along a generator,
+        # known to err / |dz|: far worse than the vertex on a near-flat cone, so that a segment
+        # from the apex to a frustum's small rim was cut short of it, or past it), the range
+        # (exact); where the ends meet, the single point is the better known one.
+        v_lo = tau_v + np.where(up, 0.0, -inf)
+        v_hi = tau_v + np.where(up, inf, 0.0)
+        a = np.maximum(v_lo, s_lo)
+        e_a = np.where(s_lo > v_lo, es_lo, e_v)
+        e_a = np.where(tau_lo > a, 0.0, e_a)
+        a = np.maximum(a, tau_lo)
+        b = np.minimum(v_hi, s_hi)
+        e_b = np.where(s_hi < v_hi, es_hi, e_v)
+        e_b = np.where(tau_hi < b, 0.0, e_b)
+        b = np.minimum(b, tau_hi)
+        _put_segments(kind, res0, res1, generator, a, b, e_a + e_b, at_hi=e_b < e_a)
 
         lin_hit = linear & height_ok(r_lin, e_lin) & in_range(r_lin, e_lin)
         kind[lin_hit] = Kind.CROSSING
@@ -1092,11 +1104,15 @@ def _finish(cone: Cone, g: _Rows):
     return kind, res0, res1
 
 
-def _put_segments(kind, res0, res1, on_surface, lo, hi, tol) -> None:
+def _put_segments(kind, res0, res1, on_surface, lo, hi, tol, at_hi=None) -> None:
     """Lines lying on the surface over [lo, hi], already clipped to their own range: a SEGMENT,
-    or one CROSSING where the clipping leaves a single point, or nothing where it leaves none."""
+    or one CROSSING where the clipping leaves a single point (at lo, or at hi where at_hi), or
+    nothing where it leaves none."""
     hit = on_surface & (hi >= lo - tol)
     single = hit & (hi - lo <= tol)
     kind[hit] = np.where(single[hit], Kind.CROSSING, Kind.SEGMENT)
     res0[hit] = lo[hit]
+    if at_hi is not None:
+        put = single & at_hi
+        res0[put] = hi[put]
     res1[hit & ~single] = hi[hit & ~single]

@@ -437,6 +437,26 @@ def test_level_line_beside_an_open_frustum_misses(place):
     assert_hits(solve(place, (-50, 20, -1), (1, 0, 1e-17), **wide), Kind.NONE, [])
 
 
+@pytest.mark.parametrize("angle", [math.pi / 2 - 1e-4, math.pi / 2 - 1e-6])
+@pytest.mark.parametrize("capped", [False, True])
+def test_generator_segment_from_the_apex_ends_on_a_frustums_small_rim(place, angle, capped):
+    # Along a generator of a near-flat cone the small cap's plane is crossed at a parameter
+    # known to err / cos(angle) only; the open frustum measured the segment's clipped end
+    # against the apex's error instead and cut it short of the rim (NONE), or past it (a
+    # SEGMENT of a few ulps).
+    frustum = {"angle": angle, "height": 2.0, "h_min": 1.0, "capped": capped}
+    k = math.tan(angle)
+    for phi in np.arange(12) / 2:
+        rim = np.array([k * math.cos(phi), k * math.sin(phi), 1.0])
+        kind, count, t = solve(place, (0, 0, 0), rim, 0, 1, **frustum)
+        assert (kind, count) == (Kind.CROSSING, 1), (phi, kind, t)
+        assert t[0] == pytest.approx(1.0, rel=1e-9)
+        # ... and from the rim back to the apex, and on past the rim to the base.
+        assert_hits(solve(place, rim, -rim, 0, 1, **frustum), Kind.CROSSING, [0])
+        if not capped:
+            assert_hits(solve(place, (0, 0, 0), rim, 0, 3, **frustum), Kind.SEGMENT, [1, 2])
+
+
 def test_line_through_the_base_crosses_an_open_cone_once(place):
     # Enters through the side at height 1, would leave through the (absent) base.
     d = np.array([0.0, 0.0, 1.0])
