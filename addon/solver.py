@@ -99,7 +99,7 @@ class Kind(IntEnum):
     CROSSING = 1  #: isolated points where the line enters or leaves the cone (or crosses it, open)
     TANGENT = 2  #: one touch point without entering: side tangent, vertex from outside, rim graze
     SEGMENT = 3  #: the line lies on the surface for t in [t[0], t[1]] (generator or cap chord)
-    INVALID = 4  #: zero, NaN or infinite origin or direction; a NaN, reversed or empty t-range
+    INVALID = 4  #: zero direction, non-finite origin or direction; NaN, reversed or empty t-range
 
 
 def _vector(value, name: str) -> np.ndarray:
@@ -294,9 +294,9 @@ def intersect(cone: Cone, origins, directions, t_min=-math.inf, t_max=math.inf) 
 
     origins, directions: shape (3,) or (N, 3) (a (3,) one is shared by all rows); directions of
     any non-zero length. t_min, t_max: scalars or (N,) arrays (segments 0..1, rays 0..inf).
-    Rows with a zero, NaN or infinite origin or direction, or a NaN, reversed or empty range
-    ([inf, inf] or [-inf, -inf] holds no real t), come back as Kind.INVALID with count 0; they
-    never raise and never disturb other rows.
+    Default: the whole line. Rows with a zero direction, a NaN or infinite origin or direction,
+    or a NaN, reversed or empty range ([inf, inf] or [-inf, -inf] holds no real t), come back
+    as Kind.INVALID with count 0; they never raise and never disturb other rows.
     """
     return _intersect(cone, origins, directions, t_min, t_max)
 
