@@ -19,8 +19,8 @@ named by Object.name_full (a linked one carries its library: "Cone [lib.blend]")
 counts and expectations too.
 The analytic hits are compared with Blender's mesh raycast through addon.raycast.verify_pairs
 (its faceting-aware tolerance, times --tolerance-scale; spots, cone empties and marked cones
-against a proxy of --proxy-sides sides), and their counts per cone with the scene's stored expectations, if
-any:
+against a proxy of --proxy-sides sides), and their counts per cone with the scene's stored
+expectations, if any:
 
     scene["cone_hits_expected"] = '{"<cone object name>": <hit count>, ...}'   (a JSON string)
 
