@@ -122,7 +122,7 @@ copies (never over a file checked, nor over each other):
 many files:
   {prog} --shard K/N ... --json part-K.json     (K = 1..N, e.g. a Slurm array task)
   {prog} merge part-*.json --json all.json [--junit all.xml]
-  The merged report and exit code are those of one run over all the files."""
+  The merged summary and exit code are those of one run over all the files."""
 
 
 class Interrupted(Exception):
@@ -237,9 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
 def build_merge_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=_prog() + " merge",
-        description="Combine JSON reports (e.g. of --shard runs) into one: same table, summary "
-        "and exit code as one run over all their files. A report that cannot be read counts "
-        "as an error row.")
+        description="Combine JSON reports (e.g. of --shard runs) into one: same summary and "
+        "exit code as one run over all their files; the rows report by report, in the order "
+        "given, without notes. A report that cannot be read counts as an error row.")
     parser.add_argument("reports", nargs="+", metavar="REPORT.json")
     parser.add_argument("--json", metavar="PATH", help="write the combined JSON report here")
     parser.add_argument("--junit", metavar="PATH", help="write combined JUnit XML here")
