@@ -371,7 +371,7 @@ def _check(args) -> int:
         items = items[k - 1::n]
         if not items:
             # More shards than files: this one has nothing to do, which is not a failure.
-            print(f"shard {k}/{n}: no files in this slice", file=sys.stderr)
+            report.say(sys.stderr, f"shard {k}/{n}: no files in this slice\n")
             return 0 if _write_reports(args, []) else 2
     rows: list[dict | None] = [row for _, _, row in items]
     tasks = collections.deque(
@@ -385,8 +385,9 @@ def _check(args) -> int:
         rows[index] = row
         finished += 1
         if len(rows) >= PROGRESS_FROM:
-            print(f"[{finished}/{len(rows)} {time.monotonic() - started:.0f} s] "
-                  f"{row['path']}: {row['status']}", file=sys.stderr, flush=True)
+            # Through say(): `2>&1 | head` closes this pipe too, and the run must go on.
+            report.say(sys.stderr, f"[{finished}/{len(rows)} {time.monotonic() - started:.0f} s] "
+                       f"{row['path']}: {row['status']}\n")
         # Rows in the order of the file list, each as soon as those before it are done.
         while printed < len(rows) and rows[printed] is not None:
             table.row(rows[printed])
@@ -426,7 +427,7 @@ def _refuse(message: str, args=None, files=()) -> int:
     Given the arguments, the reports are written too, as one error row saying why, unless
     writing them would replace an input or both are one file: a previous run's reports left in
     place would be taken (by `merge`, by CI) for this run's."""
-    print(f"{_prog()}: error: {message}", file=sys.stderr)
+    report.say(sys.stderr, f"{_prog()}: error: {message}\n")
     if args is not None and _reports_writable(args, files):
         _write_reports(args, [report.error_row(REFUSED, f"the run was refused: {message}")])
     return 2
@@ -532,8 +533,8 @@ def _write_reports(args, rows) -> bool:
         try:
             write(path, rows)
         except OSError as exc:
-            print(f"{_prog()}: error: could not write the {what} to {path}: "
-                  f"{exc.strerror or exc}", file=sys.stderr)
+            report.say(sys.stderr, f"{_prog()}: error: could not write the {what} to {path}: "
+                       f"{exc.strerror or exc}\n")
             ok = False
     return ok
 

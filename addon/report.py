@@ -134,6 +134,29 @@ def _status(row: dict) -> str:
     return "pass" + note
 
 
+def say(stream, text: str) -> bool:
+    """Write text to stream (stdout, stderr) and flush it; False when its reader is gone.
+
+    A reader that closed the pipe (`... | head`, `2>&1 | head`) costs neither the check nor the
+    reports: the stream's descriptor then leads to os.devnull, so that later writes (and the
+    interpreter's last flush of what is still buffered) go nowhere instead of failing."""
+    try:
+        try:
+            stream.write(text)
+        except UnicodeEncodeError:
+            # A stream that cannot take every character (PYTHONIOENCODING=ascii, a C locale).
+            encoding = getattr(stream, "encoding", None) or "ascii"
+            stream.write(text.encode(encoding, "backslashreplace").decode(encoding))
+        stream.flush()
+    except BrokenPipeError:
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, stream.fileno())
+            os.close(devnull)
+        return False
+    return True
+
+
 class Table:
     """Rows printed as they come, with columns sized for the longest file name."""
 
@@ -148,28 +171,8 @@ class Table:
                     f"{deviation:>17}  {grazing:>7}  {_printable(status)}\n")
 
     def _write(self, text: str) -> None:
-        if self.stream is None:
-            return
-        try:
-            try:
-                self.stream.write(text)
-            except UnicodeEncodeError:
-                # A stream that cannot take every character (PYTHONIOENCODING=ascii, a C locale).
-                encoding = getattr(self.stream, "encoding", None) or "ascii"
-                self.stream.write(text.encode(encoding, "backslashreplace").decode(encoding))
-            self.stream.flush()
-        except BrokenPipeError:
-            self._reader_gone()
-
-    def _reader_gone(self) -> None:
-        """The reader closed the pipe (`... | head`): print no more, but check on and write the
-        reports. The stream's descriptor then leads to os.devnull, so that the interpreter's
-        last flush of what is still buffered does not fail either."""
-        with contextlib.suppress(AttributeError, OSError, ValueError):
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, self.stream.fileno())
-            os.close(devnull)
-        self.stream = None
+        if self.stream is not None and not say(self.stream, text):
+            self.stream = None
 
     def row(self, row: dict) -> None:
         self._line((row["path"], _number(row["cones"]), _number(row["lines"]),

@@ -605,6 +605,27 @@ def test_a_reader_that_stops_early_costs_neither_the_check_nor_the_reports(cli, 
     assert process.returncode == 1, stderr  # the failing file's exit code, not a crash's
 
 
+def test_a_reader_of_stdout_and_stderr_that_stops_early_costs_nothing(cli, files, tmp_path):
+    # `... 2>&1 | head -1`: from PROGRESS_FROM files on, progress lines go to stderr, the same
+    # closed pipe; each file must still be checked and reported.
+    folder, _ = files
+    for i in range(5):
+        shutil.copy(folder / "good.blend", tmp_path / f"good{i}.blend")
+    process = subprocess.Popen([*cli.check, *sorted(map(str, tmp_path.glob("*.blend"))),
+                                "--jobs", "1", "--json", str(tmp_path / "r.json")],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               text=True)
+    line = process.stdout.readline()
+    while line and not line.startswith("file "):  # a Blender binary's banner comes first
+        line = process.stdout.readline()
+    process.stdout.close()
+    process.wait(timeout=TIMEOUT)
+    assert line.startswith("file ")
+    report = _report(tmp_path / "r.json")
+    assert report["summary"] == {"files": 5, "passed": 5, "failed": 0, "errors": 0}, report
+    assert process.returncode == 0
+
+
 def test_checker_processes_start_when_the_package_has_another_name(cli, files, tmp_path):
     """Installed as vendor.cone_hits on an import path set up at run time, not as addon."""
     if cli.name != "python":
