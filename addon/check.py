@@ -386,8 +386,10 @@ def _check(args) -> int:
         finished += 1
         if len(rows) >= PROGRESS_FROM:
             # Through say(): `2>&1 | head` closes this pipe too, and the run must go on.
+            # The path as the table prints it: a newline or an escape sequence in a name must
+            # not break the progress lines or act on the terminal.
             report.say(sys.stderr, f"[{finished}/{len(rows)} {time.monotonic() - started:.0f} s] "
-                       f"{row['path']}: {row['status']}\n")
+                       f"{report.printable(row['path'])}: {row['status']}\n")
         # Rows in the order of the file list, each as soon as those before it are done.
         while printed < len(rows) and rows[printed] is not None:
             table.row(rows[printed])

@@ -161,14 +161,14 @@ class Table:
     """Rows printed as they come, with columns sized for the longest file name."""
 
     def __init__(self, paths: list[str], stream):
-        self.width = max([len(HEADER[0]), *(len(_printable(p)) for p in paths)])
+        self.width = max([len(HEADER[0]), *(len(printable(p)) for p in paths)])
         self.stream = stream
         self._line(HEADER)
 
     def _line(self, cells):
         file, cones, lines, hits, deviation, grazing, status = cells
-        self._write(f"{_printable(file):<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
-                    f"{deviation:>17}  {grazing:>7}  {_printable(status)}\n")
+        self._write(f"{printable(file):<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
+                    f"{deviation:>17}  {grazing:>7}  {printable(status)}\n")
 
     def _write(self, text: str) -> None:
         if self.stream is not None and not say(self.stream, text):
@@ -187,7 +187,7 @@ class Table:
         self._write(f"{files}{took}: {s['passed']} passed, {s['failed']} failed, {errors}\n")
 
 
-def _printable(text: str) -> str:
+def printable(text: str) -> str:
     # One line per file, and nothing a terminal would act on (an escape sequence in a name).
     return CONTROL.sub(lambda m: m[0].encode("unicode_escape").decode("ascii"),
                        displayable(text))

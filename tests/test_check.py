@@ -570,6 +570,20 @@ def test_odd_file_names_are_reported_and_printed_without_an_error(cli, files, tm
     assert names == {"bad\\xffname.blend", "esc[31mred.blend"}
 
 
+def test_progress_prints_odd_file_names_escaped_one_line_each(cli, files, tmp_path):
+    folder, _ = files
+    names = ["esc\x1b[31mred.blend", "new\nline.blend", "a.blend", "b.blend", "c.blend"]
+    for name in names:
+        shutil.copy(folder / "good.blend", tmp_path / name)
+    result = cli.run(tmp_path, "--jobs", "1")
+    assert result.returncode == 0, result.stdout + result.stderr
+    progress = [line for line in result.stderr.splitlines() if line.startswith("[")]
+    assert len(progress) == len(names), result.stderr
+    assert "\x1b" not in result.stderr
+    assert any("esc\\x1b[31mred.blend: pass" in line for line in progress), progress
+    assert any("new\\nline.blend: pass" in line for line in progress), progress
+
+
 def test_the_reports_are_written_even_when_printing_fails(tmp_path, monkeypatch):
     from addon import check, report
 
