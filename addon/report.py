@@ -86,10 +86,39 @@ def read_json(path: str) -> list[dict]:
         raise ValueError(f"{path}: not a cone-hits check report (no 'files' list)")
     rows = report["files"]
     for row in rows:
-        missing = [key for key in ROW_KEYS if key not in row]
-        if missing or row["status"] not in STATUSES:
-            raise ValueError(f"{path}: a row lacks {missing or 'a valid status'}: {row!r:.200}")
+        problem = _row_problem(row)
+        if problem:
+            raise ValueError(f"{path}: {problem}: {row!r:.200}")
     return rows
+
+
+def _row_problem(row) -> str | None:
+    """What makes row no row of a report (None when it is one): the table and the JUnit XML
+    format every field, so a hand-edited or foreign report must fail here, as one error row,
+    not with a traceback halfway through the merge."""
+    if not isinstance(row, dict):
+        return "a row is not an object"
+    missing = [key for key in ROW_KEYS if key not in row]
+    if missing:
+        return f"a row lacks {missing}"
+    if not isinstance(row["path"], str) or row["status"] not in STATUSES:
+        return "a row lacks a path or a valid status"
+    if not (row["error"] is None or isinstance(row["error"], str)):
+        return "a row's error is not a string"
+    for key in ("cones", "lines", "hits", "raycast_hits", "grazing", "max_deviation",
+                "tolerance"):
+        value = row[key]
+        # json.load takes NaN and Infinity, which write_json (strict JSON) would refuse.
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not (value is None or (number and math.isfinite(value))):
+            return f"a row's {key} is not a finite number"
+    if (row["max_deviation"] is None) != (row["tolerance"] is None):
+        return "a row has one of max_deviation and tolerance"
+    if not isinstance(row["mismatches"], list) or not all(
+            isinstance(m, dict) and isinstance(m.get("cone"), str)
+            and isinstance(m.get("message"), str) for m in row["mismatches"]):
+        return "a row's mismatches are not a list of objects with a cone and a message"
+    return None
 
 
 def _write_atomically(path: str, text: str) -> None:

@@ -425,6 +425,36 @@ def test_merge_counts_an_unreadable_report_as_an_error(cli, files, tmp_path):
                                                         "errors": 2}
 
 
+def _plain_row(path, **changes):
+    row = {"path": path, "status": "pass", "error": None, "cones": 1, "lines": 2, "hits": 2,
+           "raycast_hits": 2, "max_deviation": 0.001, "tolerance": 0.002, "grazing": 0,
+           "mismatches": []}
+    return {**row, **changes}
+
+
+def test_merge_takes_a_malformed_report_as_one_error_row(tmp_path):
+    from addon import check
+
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps({"files": [_plain_row("a.blend")]}))
+    malformed = {
+        "not_a_row": "[5]",
+        "no_path": json.dumps([_plain_row(None)]),
+        "bad_mismatch": json.dumps([_plain_row("b.blend", status="fail", mismatches=[{}])]),
+        "text_count": json.dumps([_plain_row("c.blend", hits="2")]),
+        "nan": json.dumps([_plain_row("d.blend", max_deviation=float("nan"))]),
+    }
+    for name, files in malformed.items():
+        (tmp_path / f"{name}.json").write_text(f'{{"files": {files}}}')
+    reports = [str(good), *(str(tmp_path / f"{name}.json") for name in malformed)]
+    assert check.main(["merge", *reports, "--json", str(tmp_path / "m.json"), "--junit",
+                       str(tmp_path / "m.xml")]) == 2
+    rows = _report(tmp_path / "m.json")["files"]
+    assert [row["path"] for row in rows] == ["a.blend", *reports[1:]]
+    assert all("not a readable check report" in row["error"] for row in rows[1:]), rows
+    ET.parse(tmp_path / "m.xml")
+
+
 def test_each_file_over_the_timeout_is_an_error_and_the_run_goes_on(cli, files, tmp_path):
     folder, _ = files
     result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "0.001",
