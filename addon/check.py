@@ -238,8 +238,9 @@ def build_merge_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=_prog() + " merge",
         description="Combine JSON reports (e.g. of --shard runs) into one: same table, summary "
-        "and exit code as one run over all their files. A report that cannot be read counts "
-        "as an error row.")
+        "and exit code as one run over all their files. A file in several reports counts once "
+        "(an error when they disagree about it); a report that cannot be read counts as an "
+        "error row.")
     parser.add_argument("reports", nargs="+", metavar="REPORT.json")
     parser.add_argument("--json", metavar="PATH", help="write the combined JSON report here")
     parser.add_argument("--junit", metavar="PATH", help="write combined JUnit XML here")
@@ -545,12 +546,29 @@ def _merge(args) -> int:
     problem = _report_path_problem(args)
     if problem:
         return _refuse(problem)
-    rows = []
+    rows, first, disputed, taken = [], {}, set(), set()
     for path in args.reports:
+        if _identity(path) in taken:
+            continue  # one report given twice (by a glob and by name) is read once
+        taken.add(_identity(path))
         try:
-            rows += report.read_json(path)
+            read = report.read_json(path)
         except (OSError, ValueError) as exc:
             rows.append(report.error_row(path, f"not a readable check report: {exc}"))
+            continue
+        for row in read:
+            # A file in several reports (overlapping shards, `merge reports/*.json` that takes
+            # the last merge's all.json too) is one file of the run, as in one run over them
+            # all; reports that disagree about it leave no way to tell which is right. Each
+            # refused run stays an error of its own.
+            seen = first.get(row["path"]) if row["path"] != REFUSED else None
+            if seen is None:
+                first[row["path"]] = (len(rows), path)
+                rows.append(row)
+            elif seen[0] not in disputed and rows[seen[0]] != row:
+                disputed.add(seen[0])
+                rows[seen[0]] = report.error_row(
+                    row["path"], f"the reports disagree about this file: {seen[1]}, {path}")
     table = report.Table([row["path"] for row in rows], sys.stdout)
     for row in rows:
         table.row(row)

@@ -455,6 +455,28 @@ def test_merge_takes_a_malformed_report_as_one_error_row(tmp_path):
     ET.parse(tmp_path / "m.xml")
 
 
+def test_merge_counts_a_file_in_overlapping_reports_once(tmp_path):
+    from addon import check
+
+    a, b, c = _plain_row("a.blend"), _plain_row("b.blend"), _plain_row("c.blend")
+    failed_a = _plain_row("a.blend", status="fail", mismatches=[
+        {"check": "expected_hits", "cone": "Cone", "message": "cone 'Cone' has 2 hits"}])
+    # Each refused run is an error of its own, even with the same reason.
+    refused = _plain_row(check.REFUSED, status="error", error="the run was refused: x")
+    parts = {"p1": [a, b, refused], "p2": [b, c, refused], "p3": [failed_a]}
+    for name, rows in parts.items():
+        (tmp_path / f"{name}.json").write_text(json.dumps({"files": rows}))
+    reports = [str(tmp_path / f"{name}.json") for name in parts]
+    assert check.main(["merge", *reports, reports[0], "--json", str(tmp_path / "m.json")]) == 2
+    merged = _report(tmp_path / "m.json")
+    assert [row["path"] for row in merged["files"]] == [
+        "a.blend", "b.blend", check.REFUSED, "c.blend", check.REFUSED]
+    assert merged["files"][0]["error"] == (
+        f"the reports disagree about this file: {reports[0]}, {reports[2]}")
+    assert merged["files"][1] == b and merged["files"][3] == c
+    assert merged["summary"] == {"files": 5, "passed": 2, "failed": 0, "errors": 3}
+
+
 def test_each_file_over_the_timeout_is_an_error_and_the_run_goes_on(cli, files, tmp_path):
     folder, _ = files
     result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "0.001",
