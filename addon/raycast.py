@@ -61,8 +61,10 @@ the gap band, so the polygon may honestly hit or miss), when either reports TANG
 (a touch, a line along a generator or in a cap plane: the raycast of a line lying on or touching
 the surface is ill-defined; SEGMENT results are thus never compared, only counted as grazing),
 when a hit lies within the noise band of a finite end of the line's range (an edge ending on
-the surface), or when the line passes an open cone's open end within the rim's facet band
-(there the true surface can be crossed just past the rim and the polygon just before it).
+the surface), when such an end lies in the gap band itself (an edge of a dense mesh may lie
+wholly in it, crossing the polygon but neither cone), or when the line passes an open cone's
+open end within the rim's facet band (there the true surface can be crossed just past the rim
+and the polygon just before it).
 Everything else must agree: equal counts are paired in order and each pair must be within its
 tolerance; unequal counts are matched nearest-first within tolerance and the rest are unmatched
 on their side.
@@ -333,6 +335,7 @@ def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_
                         raycast_hits=len(ray.t))
     deviations, tolerances = [], []
     rim = _through_open_rim(cone, sides, o, d, lo, hi)
+    end_in_gap = _end_in_gap(cone, sides, o, d, lo, hi)
     busy = (a_count > 0) | (ray.count > 0) | (outer.count > 0) | (inner.count > 0)
     for i in np.flatnonzero(busy):
         ta = a_t[a_start[i]:a_start[i] + a_count[i]]
@@ -345,7 +348,7 @@ def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_
         near_end = any(abs(t - e) <= band for t in (*t_out, *tr) for e in ends)
         if (outer.kind[i] in (Kind.TANGENT, Kind.SEGMENT, Kind.INVALID)
                 or inner.kind[i] in (Kind.TANGENT, Kind.SEGMENT)
-                or len(t_out) != len(t_in) or near_end or rim[i]):
+                or len(t_out) != len(t_in) or near_end or rim[i] or end_in_gap[i]):
             result.grazing += 1
             continue
         gap = np.abs(t_out - t_in)
@@ -399,6 +402,27 @@ def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_
         result.tolerance = float(result.tolerances[worst])
         result.worst_ratio = float(ratio.max())
     return result
+
+
+def _end_in_gap(cone: Cone, sides: int, o, d, lo, hi) -> np.ndarray:
+    """Lines with a finite end inside the facet gap (inside the true cone, outside the inner).
+
+    Such an end may lie on either side of the polygon. Mostly the two cones' hit counts differ
+    then too, but not for an edge lying wholly in the gap (a short edge of a dense mesh near
+    the surface): neither cone is crossed, while the polygon between them may well be.
+    """
+    found = np.zeros(len(o), dtype=bool)
+    cos_n = math.cos(math.pi / sides)
+    for end in (lo, hi):
+        finite = np.isfinite(end)
+        with np.errstate(all="ignore"):
+            rel = o + np.where(finite, end, 0.0)[:, None] * d - cone.vertex
+        h = rel @ cone.axis
+        rho = np.linalg.norm(rel - np.outer(h, cone.axis), axis=1)
+        radius = h * cone.slope
+        found |= (finite & (h >= cone.h_min) & (h <= cone.height)
+                  & (rho >= radius * cos_n * (1 - 1e-6)) & (rho <= radius * (1 + 1e-6)))
+    return found
 
 
 def _through_open_rim(cone: Cone, sides: int, o, d, lo, hi) -> np.ndarray:

@@ -265,6 +265,21 @@ def test_line_inside_the_facet_gap_is_grazing(mesh_cone):
     assert result.ok and result.grazing == 1
 
 
+def test_an_edge_lying_wholly_in_the_facet_gap_is_grazing(mesh_cone):
+    # A short edge of a dense grid beside ring vertex 16 (on -Y), outside the inner cone and
+    # inside the true one from end to end: neither is crossed, but the 32-gon's face is.
+    _, caster = mesh_cone(32)
+    start = np.array([-0.01170335, -0.58912414, -0.18357155])
+    origins, directions = start[None, :], (np.array([-0.01987056, -0.58912414, -0.18191597])
+                                           - start)[None, :]
+    assert len(hits_of(caster, origins[0], directions[0], 0.0, 1.0)) == 1
+    line, points = analytic(BLENDER_CONE, origins, directions, 0.0, 1.0)
+    assert len(line) == 0
+    ray = caster.cast(origins, directions, 0.0, 1.0)
+    result = raycast.compare(BLENDER_CONE, 32, origins, directions, 0.0, 1.0, line, points, ray)
+    assert result.ok and result.grazing == 1
+
+
 def test_cap_hits_have_only_float_noise_as_tolerance(mesh_cone):
     _, caster = mesh_cone(8)
     origins, directions = np.array([[0.1, 0.2, -3.0]]), np.array([[0.0, 0.0, 1.0]])
