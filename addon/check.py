@@ -399,7 +399,11 @@ def _check(args) -> int:
     options = {key: getattr(args, key) for key in (
         "collection", "edge_mode", "empty_mode", "empty_axis", "proxy_sides", "tolerance_scale",
         "marker_type")}
-    previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+    # SIGTERM: a scheduler cancelling the job; SIGINT: Ctrl+C, which a Blender binary's own
+    # handler would only note, checking on for hours, and a second Ctrl+C would kill it
+    # before any report is written.
+    previous = {sig: signal.signal(sig, _raise_interrupted)
+                for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         for index, row in enumerate(list(rows)):
             if row is not None:
@@ -412,7 +416,9 @@ def _check(args) -> int:
                     done(i, report.error_row(items[i][1], "not checked: the run was interrupted"))
         table.summary(rows, time.monotonic() - started)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            # None: a handler that Python did not install (Blender's), which cannot be put back.
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
         # Whatever went wrong above (even printing a row), the finished rows are reported.
         rows = [row if row is not None else report.error_row(
             items[i][1], "not checked: the checker failed") for i, row in enumerate(rows)]

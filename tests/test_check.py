@@ -518,6 +518,29 @@ def test_sigterm_keeps_the_finished_rows_and_reports_the_rest_as_not_checked(cli
     assert rows[-1]["error"] == "not checked: the run was interrupted"
 
 
+def test_ctrl_c_stops_the_run_and_reports_the_rest_as_not_checked(cli, files, tmp_path):
+    """Ctrl+C in a terminal sends SIGINT to the whole process group, the checker processes
+    too; a Blender binary's own handler would only print a notice and go on."""
+    folder, _ = files
+    many = tmp_path / "many"
+    many.mkdir()
+    for i in range(40):
+        shutil.copy(folder / "good.blend", many / f"s{i:02d}.blend")
+    proc = subprocess.Popen([*cli.check, str(many), "--jobs", "1", "--json",
+                             str(tmp_path / "r.json")], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    for line in proc.stdout:
+        if line.startswith(str(many)):  # the first finished row
+            os.killpg(proc.pid, signal.SIGINT)
+            break
+    proc.stdout.read()
+    assert proc.wait(timeout=TIMEOUT) == 2
+    rows = _report(tmp_path / "r.json")["files"]
+    assert len(rows) == 40
+    assert rows[0]["status"] == "pass"
+    assert rows[-1]["error"] == "not checked: the run was interrupted"
+
+
 def test_help_and_usage_errors(cli):
     shown = cli.run("--help")
     assert shown.returncode == 0
