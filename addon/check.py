@@ -178,11 +178,28 @@ def _cores() -> int:
     return os.cpu_count() or 1
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser that remembers why it refused a command line (see main)."""
+
+    failure: str | None = None
+
+    def error(self, message):
+        self.failure = message
+        super().error(message)
+
+
+class _ReportFinder(argparse.ArgumentParser):
+    """Finds --json and --junit in a command line that the real parser refused, quietly."""
+
+    def error(self, message):
+        raise ValueError(message)
+
+
 def build_parser() -> argparse.ArgumentParser:
     # The operator's own tables, so the flags cannot drift from what read_lines accepts.
     from .lines import AXES, EDGE_RANGES, EMPTY_RANGES
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog=_prog(), formatter_class=argparse.RawDescriptionHelpFormatter,
         description=HELP_DESCRIPTION, epilog=HELP_EPILOG.format(prog=_prog()))
     parser.add_argument("files", nargs="*", metavar="FILE",
@@ -235,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def build_merge_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog=_prog() + " merge",
         description="Combine JSON reports (e.g. of --shard runs) into one: same table, summary "
         "and exit code as one run over all their files. A file in several reports counts once "
@@ -250,9 +267,16 @@ def build_merge_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = _command_line() if argv is None else argv
     try:
-        if argv[:1] == ["merge"]:
-            return _merge(build_merge_parser().parse_args(argv[1:]))
-        args = build_parser().parse_args(argv)
+        merge = argv[:1] == ["merge"]
+        parser = build_merge_parser() if merge else build_parser()
+        try:
+            args = parser.parse_args(argv[1:] if merge else argv)
+        except SystemExit:
+            if parser.failure:
+                _refuse_command_line(argv, parser.failure)
+            raise
+        if merge:
+            return _merge(args)
         if args.worker is not None:
             return _worker(json.loads(args.worker), args.result_fd)
         return _check(args)
@@ -440,6 +464,25 @@ def _refuse(message: str, args=None, files=()) -> int:
     if args is not None and _reports_writable(args, files):
         _write_reports(args, [report.error_row(REFUSED, f"the run was refused: {message}")])
     return 2
+
+
+def _refuse_command_line(argv: list[str], message: str) -> None:
+    """The reports of a command line that argparse refused (it has said why): replaced by one
+    error row, as _refuse does, so that no earlier run's are taken for this one's -- a job
+    array task given --shard 0/16 must not leave its slice out of the merge unnoticed. Written
+    only where they surely are reports: not onto a file the command line names, nor a .blend."""
+    finder = _ReportFinder(add_help=False)
+    finder.add_argument("--json")
+    finder.add_argument("--junit")
+    try:
+        found, rest = finder.parse_known_args(argv)
+    except ValueError:
+        return
+    if any(path and path.lower().endswith(".blend") for path in (found.json, found.junit)):
+        return
+    named = [argument for argument in rest if os.path.isfile(argument)]
+    if _report_path_problem(found) is None and _reports_writable(found, named):
+        _write_reports(found, [report.error_row(REFUSED, f"the run was refused: {message}")])
 
 
 def _reports_writable(args, files) -> bool:

@@ -955,6 +955,35 @@ def test_a_refused_run_replaces_the_reports_of_the_run_before(cli, files, tmp_pa
     assert hashlib.sha256((work / "scene.blend").read_bytes()).hexdigest() == before
 
 
+def test_a_command_line_that_argparse_refuses_replaces_the_reports_too(cli, files, tmp_path):
+    """A job array task given --shard 0/16 (array indices from 0) must not leave part-0's old
+    report, or none at all, for merge to take: its slice would drop out unnoticed."""
+    folder, _ = files
+    scene = tmp_path / "scene.blend"
+    shutil.copy(folder / "good.blend", scene)
+    reports = ["--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml"]
+    refusals = {
+        "need 1 <= K <= N, got '0/16'": [scene, "--shard", "0/16"],
+        "argument --jobs: must be > 0": [scene, "--jobs", "0"],
+        "invalid choice: 'ALL'": [scene, "--edge-mode", "ALL"],
+        "unrecognized arguments: --frobnicate": [scene, "--frobnicate"],
+    }
+    for reason, flags in refusals.items():
+        assert cli.run(scene, *reports).returncode == 0
+        result = cli.run(*flags, *reports)
+        assert result.returncode == 2 and reason in result.stderr, (reason, result.stderr)
+        _refused_reports(tmp_path, reason)
+    assert cli.run(scene, *reports).returncode == 0
+    shutil.copy(tmp_path / "r.json", tmp_path / "part.json")
+    merged = cli.run("merge", tmp_path / "part.json", "--frobnicate", *reports)
+    assert merged.returncode == 2
+    _refused_reports(tmp_path, "unrecognized arguments: --frobnicate")
+    # Never onto a file that the command line names: it may be an input.
+    before = hashlib.sha256(scene.read_bytes()).hexdigest()
+    assert cli.run(scene, "--shard", "0/2", "--junit", scene).returncode == 2
+    assert hashlib.sha256(scene.read_bytes()).hexdigest() == before
+
+
 def test_empty_paths_are_usage_errors(cli, files, tmp_path):
     folder, _ = files
     good = folder / "good.blend"
