@@ -498,6 +498,10 @@ def _usage_problem(args) -> str | None:
     for flag, path in (("--save-markers", args.save_markers), ("--output-dir", args.output_dir)):
         if path == "":
             return f"{flag}: the path is empty (give a folder)"
+        problem = path and _folder_problem(path)
+        if problem:
+            # Else every file's copy fails on its own, after its whole check.
+            return f"{flag} {path}: {problem}"
     if args.output_dir and not args.write_expectations:
         return "--output-dir is where --write-expectations writes: give both"
     return None
@@ -518,13 +522,22 @@ def _report_path_problem(args) -> str | None:
             return f"{flag}: the path is empty (give a file)"
         if os.path.isdir(path):
             return f"{flag} {path}: is a folder, not a file"
-        folder = os.path.dirname(os.path.abspath(path))
-        while not os.path.lexists(folder):
-            folder = os.path.dirname(folder)
-        if not os.path.isdir(folder):
-            return f"{flag} {path}: {folder} is not a folder"
-        if not os.access(folder, os.W_OK | os.X_OK):
-            return f"{flag} {path}: cannot write in {folder} (permission denied)"
+        problem = _folder_problem(os.path.dirname(os.path.abspath(path)))
+        if problem:
+            return f"{flag} {path}: {problem}"
+    return None
+
+
+def _folder_problem(folder: str) -> str | None:
+    """Why files cannot be written in folder (None when they can): the nearest existing path
+    at or above it counts, since the missing folders are made."""
+    folder = os.path.abspath(folder)
+    while not os.path.lexists(folder):
+        folder = os.path.dirname(folder)
+    if not os.path.isdir(folder):
+        return f"{folder} is not a folder"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"cannot write in {folder} (permission denied)"
     return None
 
 
@@ -1080,14 +1093,18 @@ def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_t
     file checked replaces the open one)."""
     if os.path.exists(target) and os.path.samefile(target, original):
         raise CheckError(f"refusing to overwrite the original with a copy: {target}")
-    os.makedirs(os.path.dirname(target), exist_ok=True)
+    try:
+        os.makedirs(os.path.dirname(target), exist_ok=True)
+    except OSError as exc:
+        raise CheckError(f"could not write the copy {target}: {exc.strerror or exc} "
+                         f"({exc.filename})") from None
     from . import markers
     from .properties import DEFAULT_COLLECTION
 
     if counts is not None:
         previous = scene.get(EXPECTED_KEY)
         scene[EXPECTED_KEY] = json.dumps(counts, sort_keys=True)
-        bpy.ops.wm.save_as_mainfile(filepath=target, copy=True)
+        _save(bpy, target)
         if previous is None:
             del scene[EXPECTED_KEY]
         else:
@@ -1101,7 +1118,14 @@ def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_t
             markers.add_vertices(table, cones, batches, collection)
         else:
             markers.add_empties(table, cones, batches, collection)
-    bpy.ops.wm.save_as_mainfile(filepath=target, copy=True)
+    _save(bpy, target)
+
+
+def _save(bpy, target):
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=target, copy=True)
+    except RuntimeError as exc:  # a full disk, a folder in the way
+        raise CheckError(f"could not write the copy {target}: {_blender_message(exc)}") from None
 
 
 if __name__ == "__main__":

@@ -984,6 +984,31 @@ def test_a_command_line_that_argparse_refuses_replaces_the_reports_too(cli, file
     assert hashlib.sha256(scene.read_bytes()).hexdigest() == before
 
 
+def test_a_copy_that_cannot_be_written_is_refused_early_or_named_in_its_row(cli, files,
+                                                                             tmp_path):
+    folder, _ = files
+    for sub in ("a", "b"):
+        (tmp_path / "in" / sub).mkdir(parents=True)
+        shutil.copy(folder / "good.blend", tmp_path / "in" / sub / "scene.blend")
+    (tmp_path / "file").write_text("a file where a folder should be")
+    for flags in (["--save-markers", tmp_path / "file" / "markers"],
+                  ["--write-expectations", "--output-dir", tmp_path / "file"]):
+        result = cli.run(tmp_path / "in", "--recursive", *flags)
+        assert result.returncode == 2
+        assert f"{tmp_path / 'file'} is not a folder" in result.stderr, result.stderr
+        assert "scene.blend" not in result.stdout  # refused before checking anything
+    # A folder in the way of one copy only: that file's row says so, the other is written.
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "a").write_text("in the way")
+    result = cli.run(tmp_path / "in", "--recursive", "--save-markers", tmp_path / "out",
+                     "--json", tmp_path / "r.json")
+    assert result.returncode == 2
+    rows = _report(tmp_path / "r.json")["files"]
+    assert rows[0]["error"].startswith(
+        f"could not write the copy {tmp_path / 'out' / 'a' / 'scene.blend'}: "), rows[0]
+    assert rows[1]["status"] == "pass" and (tmp_path / "out" / "b" / "scene.blend").exists()
+
+
 def test_empty_paths_are_usage_errors(cli, files, tmp_path):
     folder, _ = files
     good = folder / "good.blend"
