@@ -299,7 +299,10 @@ def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict
     files, errors = [], {}
     for argument in arguments:
         if os.path.isdir(argument):
-            for folder, subfolders, names in os.walk(argument):
+            # A folder that cannot be listed (no permission, a stale network mount) is an error
+            # row: os.walk would skip it silently, and its files with it.
+            for folder, subfolders, names in os.walk(argument, onerror=lambda exc: _error(
+                    errors, exc.filename, f"folder cannot be read ({exc.strerror})")):
                 subfolders.sort()
                 # Any case (SCENE.BLEND from a Windows share), but not the .blend1 backups.
                 for name in sorted(n for n in names if n.lower().endswith(".blend")):

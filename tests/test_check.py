@@ -659,6 +659,27 @@ def test_progress_prints_odd_file_names_escaped_one_line_each(cli, files, tmp_pa
     assert any("new\\nline.blend: pass" in line for line in progress), progress
 
 
+def test_a_folder_that_cannot_be_listed_is_an_error_row(tmp_path, monkeypatch):
+    from addon import check
+
+    (tmp_path / "locked").mkdir()
+    (tmp_path / "locked" / "scene.blend").write_bytes(b"")
+    (tmp_path / "open.blend").write_bytes(b"")
+    scandir = os.scandir
+
+    def refusing(path="."):
+        if os.path.basename(os.fspath(path)) == "locked":
+            raise PermissionError(13, "Permission denied", os.fspath(path))
+        return scandir(path)
+
+    # Root may list any folder, so the refusal is made up rather than set with chmod.
+    monkeypatch.setattr(os, "scandir", refusing)
+    files, errors = check._expand([str(tmp_path)], recursive=True)
+    assert files == [str(tmp_path / "open.blend")]
+    assert [(row["path"], row["error"]) for row in errors] == [
+        (str(tmp_path / "locked"), "folder cannot be read (Permission denied)")]
+
+
 def test_the_reports_are_written_even_when_printing_fails(tmp_path, monkeypatch):
     from addon import check, report
 
