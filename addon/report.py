@@ -168,7 +168,10 @@ def say(stream, text: str) -> bool:
 
     A reader that closed the pipe (`... | head`, `2>&1 | head`) costs neither the check nor the
     reports: the stream's descriptor then leads to os.devnull, so that later writes (and the
-    interpreter's last flush of what is still buffered) go nowhere instead of failing."""
+    interpreter's last flush of what is still buffered) go nowhere instead of failing.
+    stream None: Python's sys.stderr when the process was started with it closed (2>&-)."""
+    if stream is None:
+        return False
     try:
         try:
             stream.write(text)

@@ -736,6 +736,19 @@ def test_a_reader_of_stdout_and_stderr_that_stops_early_costs_nothing(cli, files
     assert process.returncode == 0
 
 
+def test_a_closed_stderr_costs_nothing(cli, files, tmp_path):
+    # `2>&-`: Python then has no sys.stderr at all; progress goes there from PROGRESS_FROM files.
+    folder, _ = files
+    for i in range(5):
+        shutil.copy(folder / "good.blend", tmp_path / f"good{i}.blend")
+    result = subprocess.run([*cli.check, str(tmp_path), "--jobs", "1", "--json",
+                             str(tmp_path / "r.json")], cwd=ROOT, stdout=subprocess.PIPE,
+                            text=True, timeout=TIMEOUT, preexec_fn=lambda: os.close(2))
+    report = _report(tmp_path / "r.json")
+    assert report["summary"] == {"files": 5, "passed": 5, "failed": 0, "errors": 0}, report
+    assert result.returncode == 0 and "Traceback" not in result.stdout, result.stdout
+
+
 def test_checker_processes_start_when_the_package_has_another_name(cli, files, tmp_path):
     """Installed as vendor.cone_hits on an import path set up at run time, not as addon."""
     if cli.name != "python":
