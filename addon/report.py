@@ -164,11 +164,12 @@ def _status(row: dict) -> str:
 
 
 def say(stream, text: str) -> bool:
-    """Write text to stream (stdout, stderr) and flush it; False when its reader is gone.
+    """Write text to stream (stdout, stderr) and flush it; False when it cannot be written.
 
-    A reader that closed the pipe (`... | head`, `2>&1 | head`) costs neither the check nor the
-    reports: the stream's descriptor then leads to os.devnull, so that later writes (and the
-    interpreter's last flush of what is still buffered) go nowhere instead of failing.
+    A reader that closed the pipe (`... | head`, `2>&1 | head`), or a log on a full disk, costs
+    neither the check nor the reports: the stream's descriptor then leads to os.devnull, so
+    that later writes (and the interpreter's last flush of what is still buffered) go nowhere
+    instead of failing.
     stream None: Python's sys.stderr when the process was started with it closed (2>&-)."""
     if stream is None:
         return False
@@ -180,7 +181,7 @@ def say(stream, text: str) -> bool:
             encoding = getattr(stream, "encoding", None) or "ascii"
             stream.write(text.encode(encoding, "backslashreplace").decode(encoding))
         stream.flush()
-    except BrokenPipeError:
+    except OSError:  # BrokenPipeError, or ENOSPC / EIO from a file
         with contextlib.suppress(AttributeError, OSError, ValueError):
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, stream.fileno())

@@ -749,6 +749,22 @@ def test_a_closed_stderr_costs_nothing(cli, files, tmp_path):
     assert result.returncode == 0 and "Traceback" not in result.stdout, result.stdout
 
 
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
+def test_output_onto_a_full_disk_costs_neither_the_check_nor_the_reports(cli, files, tmp_path):
+    folder, _ = files
+    for i in range(5):
+        shutil.copy(folder / "good.blend", tmp_path / f"good{i}.blend")
+    for stdout, stderr in ((subprocess.DEVNULL, "full"), ("full", subprocess.DEVNULL)):
+        with open("/dev/full", "w") as full:
+            result = subprocess.run(
+                [*cli.check, str(tmp_path), "--jobs", "1", "--json", str(tmp_path / "r.json")],
+                cwd=ROOT, timeout=TIMEOUT, stdout=full if stdout == "full" else stdout,
+                stderr=full if stderr == "full" else stderr)
+        report = _report(tmp_path / "r.json")
+        assert report["summary"] == {"files": 5, "passed": 5, "failed": 0, "errors": 0}, report
+        assert result.returncode == 0
+
+
 def test_checker_processes_start_when_the_package_has_another_name(cli, files, tmp_path):
     """Installed as vendor.cone_hits on an import path set up at run time, not as addon."""
     if cli.name != "python":
