@@ -29,7 +29,8 @@ The pieces, usable on their own:
   cone empties and marked cones are cast against it. It goes straight into a BVHTree, so no mesh
   datablock is ever created and none can be left behind.
 - compare(...): analytic hits against RayHits for one pair, aware that the mesh is an inscribed
-  polygon (see "Tolerance and grazing" below).
+  polygon (see "Tolerance and grazing" below); compare_sources(...) the same for the stacked
+  lines of several sources at once, one result per source (verify_pairs: one call per cone).
 
 How all hits are found. The tree normalises directions and only takes finite distances, so each
 line is first clipped (in float64) to the mesh's bounding sphere: infinite lines and rays become
@@ -87,6 +88,7 @@ __all__ = [
     "PairResult",
     "RayHits",
     "compare",
+    "compare_sources",
     "proxy_polygons",
     "verify",
     "verify_pairs",
@@ -308,6 +310,22 @@ def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_
     same lines against the n-sided mesh). matrix (4, 4): object to world, for world-space lengths.
     names: (cone name, source name); index (N,): edge index per line, for the mismatch report.
     """
+    n = len(np.asarray(origins).reshape(-1, 3))
+    return compare_sources(cone, sides, origins, directions, t_min, t_max, analytic_line,
+                           analytic_points, ray, matrix=matrix, tolerance_scale=tolerance_scale,
+                           cone_name=names[0], sources=[(names[1], n)], index=index)[0]
+
+
+def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_line,
+                    analytic_points, ray: RayHits, *, matrix=None, tolerance_scale: float = 1.0,
+                    cone_name: str = "", sources=(), index=None) -> list[PairResult]:
+    """compare() for the lines of several sources at once, one PairResult per source.
+
+    sources: (source name, number of its lines) in the order their lines are stacked in;
+    a mismatch's "line" counts from its own source's first line. One call per cone, not per
+    (cone, source) pair: the per-call cost of the solver and of numpy, times a few hundred
+    cones and thousands of line objects, would exceed any per-file timeout.
+    """
     o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
     d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
     n = len(o)
@@ -324,6 +342,13 @@ def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_
     a_line, a_pts, a_t = a_line[order], a_pts[order], a_t[order]
     a_count = np.bincount(a_line, minlength=n)
     a_start = np.concatenate(([0], np.cumsum(a_count)[:-1]))
+    sizes = np.array([size for _, size in sources], dtype=np.int64)
+    if sizes.sum() != n:
+        raise ValueError(f"sources hold {sizes.sum()} lines, not the {n} given")
+    first_line = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+    group = np.repeat(np.arange(len(sizes)), sizes)
+    a_hits = np.bincount(group[a_line], minlength=len(sizes))
+    r_hits = np.bincount(group[ray.line], minlength=len(sizes))
 
     outer = intersect(cone, o, d, lo, hi)
     # Measured on Blender's cones (n = 8..1024, half-angles 0.1..1.2): the 32-bit ray-triangle
@@ -331,13 +356,16 @@ def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_
     # face is ~ n / (2 pi sin(theta)) times longer than wide.
     noise_len = ray.ulp * (16 + sides / (2 * math.pi * math.sin(cone.angle)))
     inner = intersect(inner_cone(cone, sides), o, d, lo, hi)
-    result = PairResult(names[0], names[1], sides, n, analytic_hits=len(a_t),
-                        raycast_hits=len(ray.t))
-    deviations, tolerances = [], []
+    results = [PairResult(cone_name, name, sides, int(size), analytic_hits=int(a),
+                          raycast_hits=int(r))
+               for (name, size), a, r in zip(sources, a_hits, r_hits, strict=True)]
+    deviations, tolerances = [[] for _ in results], [[] for _ in results]
     rim = _through_open_rim(cone, sides, o, d, lo, hi)
     end_in_gap = _end_in_gap(cone, sides, o, d, lo, hi)
     busy = (a_count > 0) | (ray.count > 0) | (outer.count > 0) | (inner.count > 0)
     for i in np.flatnonzero(busy):
+        g = group[i]
+        result = results[g]
         ta = a_t[a_start[i]:a_start[i] + a_count[i]]
         pa = a_pts[a_start[i]:a_start[i] + a_count[i]]
         tr, nr = ray.t[ray.of(i)], ray.normal[ray.of(i)]
@@ -366,8 +394,8 @@ def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_
         if len(ta) == len(tr):
             for j in range(len(ta)):
                 dev, tol = pair(j, j)
-                deviations.append(dev)
-                tolerances.append(tol)
+                deviations[g].append(dev)
+                tolerances[g].append(tol)
                 if dev <= tol:
                     result.matched += 1
                 else:
@@ -381,27 +409,29 @@ def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_
                     dev, tol = pair(j, best)
                     if dev <= tol:
                         free.remove(best)
-                        deviations.append(dev)
-                        tolerances.append(tol)
+                        deviations[g].append(dev)
+                        tolerances[g].append(tol)
                         result.matched += 1
                         continue
                 result.unmatched_analytic += 1
             result.unmatched_raycast += len(free)
             bad = True
         if bad:
+            line = int(i - first_line[g])
             result.mismatches.append({
-                "line": int(i), "index": int(index[i]) if index is not None else int(i),
+                "line": line, "index": int(index[i]) if index is not None else line,
                 "analytic_t": [float(x) for x in ta], "raycast_t": [float(x) for x in tr],
                 "exact_t": [float(x) for x in t_out]})
-    result.deviations = np.array(deviations)
-    result.tolerances = np.array(tolerances)
-    if deviations:
-        ratio = result.deviations / np.maximum(result.tolerances, np.finfo(float).tiny)
-        worst = int(np.argmax(result.deviations))
-        result.max_deviation = float(result.deviations[worst])
-        result.tolerance = float(result.tolerances[worst])
-        result.worst_ratio = float(ratio.max())
-    return result
+    for result, devs, tols in zip(results, deviations, tolerances, strict=True):
+        result.deviations = np.array(devs)
+        result.tolerances = np.array(tols)
+        if devs:
+            ratio = result.deviations / np.maximum(result.tolerances, np.finfo(float).tiny)
+            worst = int(np.argmax(result.deviations))
+            result.max_deviation = float(result.deviations[worst])
+            result.tolerance = float(result.tolerances[worst])
+            result.worst_ratio = float(ratio.max())
+    return results
 
 
 def _end_in_gap(cone: Cone, sides: int, o, d, lo, hi) -> np.ndarray:
@@ -480,38 +510,47 @@ def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256
     (computed here when None). Mesh cones are cast against their own evaluated mesh, the others
     against a proxy of proxy_sides sides."""
     table = solve(cones, batches) if hits is None else hits
+    if not batches:
+        return []
+    # All sources' lines stacked, each cone cast and compared once (see compare_sources).
+    sizes = [len(b) for b in batches]
+    world_origins = np.vstack([b.origins for b in batches])
+    world_directions = np.vstack([b.directions for b in batches])
+    t_min = np.concatenate([b.t_min for b in batches])
+    t_max = np.concatenate([b.t_max for b in batches])
+    index = np.concatenate([b.index for b in batches])
+    # A hit names its line by (batch, edge index): one integer key per line finds its row.
+    span = int(index.max()) + 2
+    line_key = np.repeat(np.arange(len(batches)), sizes) * span + index + 1
+    sources = [(b.obj_name, len(b)) for b in batches]
     results = []
     for ci, sc in enumerate(cones):
-        locals_ = [to_local(sc.matrix_world, b.origins, b.directions) for b in batches]
+        origins, directions = to_local(sc.matrix_world, world_origins, world_directions)
         if sc.source == "MESH":
             caster = Caster.from_object(sc.obj, depsgraph)
             sides = sc.sides
         else:
             sides = proxy_sides
             height = None
-            if not math.isfinite(sc.cone.height) and batches:
-                height = proxy_height(
-                    sc.cone, np.vstack([o for o, _ in locals_]), np.vstack([d for _, d in locals_]),
-                    np.concatenate([b.t_min for b in batches]),
-                    np.concatenate([b.t_max for b in batches]))
+            if not math.isfinite(sc.cone.height):
+                height = proxy_height(sc.cone, origins, directions, t_min, t_max)
             caster = Caster.from_polygons(*proxy_polygons(sc.cone, sides, height or 1.0))
         inverse = np.linalg.inv(sc.matrix_world)
-        for bi, (batch, (origins, directions)) in enumerate(zip(batches, locals_, strict=True)):
-            ray = caster.cast(origins, directions, batch.t_min, batch.t_max)
-            mine = (table.cone == ci) & (table.batch == bi)
-            rows = _rows(batch.index, table.index[mine])
-            points = table.points[mine] @ inverse[:3, :3].T + inverse[:3, 3]
-            results.append(compare(
-                sc.cone, sides, origins, directions, batch.t_min, batch.t_max, rows, points, ray,
-                matrix=sc.matrix_world, tolerance_scale=tolerance_scale,
-                names=(sc.obj_name, batch.obj_name), index=batch.index))
+        mine = table.cone == ci
+        rows = _rows(line_key, table.batch[mine] * span + table.index[mine] + 1)
+        ray = caster.cast(origins, directions, t_min, t_max)
+        points = table.points[mine] @ inverse[:3, :3].T + inverse[:3, 3]
+        results += compare_sources(
+            sc.cone, sides, origins, directions, t_min, t_max, rows, points, ray,
+            matrix=sc.matrix_world, tolerance_scale=tolerance_scale, cone_name=sc.obj_name,
+            sources=sources, index=index)
     return results
 
 
-def _rows(batch_index: np.ndarray, hit_index: np.ndarray) -> np.ndarray:
-    """Rows of a batch for the edge indices of its hits (each edge appears once per batch)."""
-    order = np.argsort(batch_index, kind="stable")
-    return order[np.searchsorted(batch_index[order], hit_index)]
+def _rows(line_key: np.ndarray, hit_key: np.ndarray) -> np.ndarray:
+    """Rows of the lines for the keys of their hits (each line's key is its own)."""
+    order = np.argsort(line_key, kind="stable")
+    return order[np.searchsorted(line_key[order], hit_key)]
 
 
 def verify(objects, depsgraph=None, *, proxy_sides: int = 256, tolerance_scale: float = 1.0,

@@ -348,6 +348,66 @@ def test_verify_skips_unusable_cones_and_markers_as_line_sources():
         assert all(r.ok for r in results)
 
 
+def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypatch):
+    """Thousands of line objects and hundreds of cones: one cast and one comparison per cone
+    (per pair, the fixed cost of each call alone would outlast a file's timeout)."""
+    from addon.cones import split_selection
+    from addon.lines import read_lines
+    from addon.solve import solve
+    from tests import scenes
+
+    with scenes.add_on_registered():
+        scenes.reset()
+        scenes.add_cone(vertices=64)
+        scenes.add_spot(location=(5, 0, 3), rotation=(0, 0, 0))
+        scenes.add_edges("A", [(-3, 0, 0), (-3, 0.3, -0.5)], [(3, 0, 0), (3, 0.3, -0.5)])
+        scenes.add_edges("B", [(3, 0, -2), (5, -2, 1)], [(6, 0, 2), (5, 2, 1)])
+        scenes.add_empty("Pointer", location=(0.3, 0, 3), rotation=(math.pi, 0, 0))
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        cones, _, others = split_selection(list(bpy.context.scene.objects), depsgraph)
+        batches, _ = read_lines(others, depsgraph)
+        table = solve(cones, batches)
+        # The last hit of each (cone, batch) dropped: each pair must report its own line.
+        last = {(c, b): i for i, (c, b) in enumerate(zip(table.cone, table.batch, strict=True))}
+        table = table.take(np.setdiff1d(np.arange(len(table)), list(last.values())))
+        casts = []
+        cast = raycast.Caster.cast
+        monkeypatch.setattr(raycast.Caster, "cast",
+                            lambda self, *a, **k: casts.append(1) or cast(self, *a, **k))
+        results = raycast.verify_pairs(cones, batches, depsgraph, hits=table)
+        assert len(casts) == len(cones) == 2
+        assert [(r.cone, r.source) for r in results] == [
+            (c.obj_name, b.obj_name) for c in cones for b in batches]
+        monkeypatch.setattr(raycast.Caster, "cast", cast)
+        for r, (ci, bi) in zip(results, [(c, b) for c in range(2) for b in range(3)],
+                               strict=True):
+            # As compared on its own.
+            sc, batch = cones[ci], batches[bi]
+            o, d = raycast.to_local(sc.matrix_world, batch.origins, batch.directions)
+            if sc.source == "MESH":
+                caster = raycast.Caster.from_object(sc.obj, depsgraph)
+            else:  # the proxy reaches as far as all the lines need
+                every = [raycast.to_local(sc.matrix_world, b.origins, b.directions)
+                         for b in batches]
+                height = raycast.proxy_height(
+                    sc.cone, np.vstack([e[0] for e in every]), np.vstack([e[1] for e in every]),
+                    np.concatenate([b.t_min for b in batches]),
+                    np.concatenate([b.t_max for b in batches]))
+                caster = raycast.Caster.from_polygons(*raycast.proxy_polygons(sc.cone, 256,
+                                                                              height))
+            mine = (table.cone == ci) & (table.batch == bi)
+            rows = np.searchsorted(batch.index, table.index[mine]) if bi < 2 else np.zeros(
+                int(mine.sum()), dtype=np.int64)
+            inverse = np.linalg.inv(sc.matrix_world)
+            alone = raycast.compare(
+                sc.cone, r.sides, o, d, batch.t_min, batch.t_max, rows,
+                table.points[mine] @ inverse[:3, :3].T + inverse[:3, 3],
+                caster.cast(o, d, batch.t_min, batch.t_max), matrix=sc.matrix_world,
+                names=(sc.obj_name, batch.obj_name), index=batch.index)
+            assert r.as_dict() == alone.as_dict(), (r.cone, r.source)
+        assert sum(not r.ok for r in results) == len(last)
+
+
 def test_verify_casts_a_linked_cone_against_its_own_mesh_beside_a_local_namesake(tmp_path):
     """The Verify button's path: a linked "Cone" and a local "Cone" are two cones, each cast
     against its own mesh (by name alone both would be one of them)."""
