@@ -119,6 +119,13 @@ copies (never over a file checked, nor over each other):
   --write-expectations    <file>.expected.blend, or OUTPUT_DIR/<path> with --output-dir
   <path>: the file's path below the deepest folder that holds all the files checked.
 
+reports (stdout: one row per file and a summary; progress on stderr from {progress} files on):
+  --json PATH   {{"files": [{{"path", "status": "pass" | "fail" | "error", "error", "cones",
+                "lines", "hits", "raycast_hits", "max_deviation", "tolerance", "grazing",
+                "mismatches": [...]}}], "summary": {{"files", "passed", "failed", "errors"}}}}
+  --junit PATH  one test case per file, and one per failing cone
+  A refused run writes both as one error row "(run refused)" saying why.
+
 many files:
   {prog} --shard K/N ... --json part-K.json     (K = 1..N, e.g. a Slurm array task)
   {prog} merge part-*.json --json all.json [--junit all.xml]
@@ -201,7 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(
         prog=_prog(), formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=HELP_DESCRIPTION, epilog=HELP_EPILOG.format(prog=_prog()))
+        description=HELP_DESCRIPTION,
+        epilog=HELP_EPILOG.format(prog=_prog(), progress=PROGRESS_FROM))
     parser.add_argument("files", nargs="*", metavar="FILE",
                         help=".blend files, or folders: every .blend inside (see --recursive)")
     parser.add_argument("--recursive", action="store_true",

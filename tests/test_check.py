@@ -548,6 +548,11 @@ def test_help_and_usage_errors(cli):
                  "--proxy-sides", "--tolerance-scale", "--write-expectations", "--save-markers",
                  "--json", "--junit", "--jobs", "--isolate", "--timeout", "--shard", "merge"):
         assert flag in shown.stdout
+    # The report formats are part of the help: their key names are a public interface.
+    for key in ('"files"', '"path"', '"status"', '"error"', '"cones"', '"lines"', '"hits"',
+                '"raycast_hits"', '"max_deviation"', '"tolerance"', '"grazing"', '"mismatches"',
+                '"summary"', '"passed"', '"failed"', '"errors"', "one per failing cone"):
+        assert key in shown.stdout, key
     # One hanging file must not stall a run forever: --timeout has a default, and says so.
     assert "cannot stall the run (default 600)" in " ".join(shown.stdout.split())
     assert cli.run().returncode == 2
