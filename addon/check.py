@@ -96,6 +96,8 @@ MAX_LINES_LISTED = 10
 LOG_LINES, LOG_CHARS = 3, 400
 # Seconds a file may take (--timeout): a file that hangs Blender must not stall a run forever.
 DEFAULT_TIMEOUT = 600.0
+# The longest single wait for the checker processes, in seconds (see _Pool._wait).
+MAX_WAIT = 3600.0
 # The path of the one error row of the reports of a run refused before checking anything.
 REFUSED = "(run refused)"
 
@@ -250,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar="SECONDS",
                         help="a file taking longer is an error (its process is killed), so "
                         "that one hanging file cannot stall the run (default "
-                        f"{DEFAULT_TIMEOUT:g})")
+                        f"{DEFAULT_TIMEOUT:g}; inf: no limit)")
     parser.add_argument("--shard", type=_shard, metavar="K/N",
                         help="check only the K-th of N interleaved slices of the sorted files")
     # The checker processes this one starts (see _Worker); not for users.
@@ -723,7 +725,10 @@ class _Pool:
         """How long to wait for a worker: until the nearest --timeout deadline, if any."""
         deadlines = [w.since + self.timeout for w in workers
                      if w.task and self.timeout and not w.timed_out]
-        return max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
+        if not deadlines:
+            return None
+        # Capped: the selector takes no wait as long as --timeout inf (no limit) or 1e12.
+        return min(max(0.0, min(deadlines) - time.monotonic()), MAX_WAIT)
 
     def run(self, tasks: collections.deque, done) -> None:
         selector = selectors.DefaultSelector()

@@ -477,6 +477,14 @@ def test_merge_counts_a_file_in_overlapping_reports_once(tmp_path):
     assert merged["summary"] == {"files": 5, "passed": 2, "failed": 0, "errors": 3}
 
 
+def test_a_timeout_of_inf_or_a_huge_one_is_no_limit(cli, files, tmp_path):
+    folder, _ = files
+    for timeout in ("inf", "1e12"):
+        result = cli.run(folder / "good.blend", "--timeout", timeout, "--json", tmp_path / "r.json")
+        assert result.returncode == 0, result.stdout + result.stderr
+        assert _report(tmp_path / "r.json")["summary"]["passed"] == 1
+
+
 def test_each_file_over_the_timeout_is_an_error_and_the_run_goes_on(cli, files, tmp_path):
     folder, _ = files
     result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "0.001",
@@ -554,7 +562,7 @@ def test_help_and_usage_errors(cli):
                 '"summary"', '"passed"', '"failed"', '"errors"', "one per failing cone"):
         assert key in shown.stdout, key
     # One hanging file must not stall a run forever: --timeout has a default, and says so.
-    assert "cannot stall the run (default 600)" in " ".join(shown.stdout.split())
+    assert "cannot stall the run (default 600;" in " ".join(shown.stdout.split())
     assert cli.run().returncode == 2
     assert cli.run("x.blend", "--shard", "3/2").returncode == 2
 
