@@ -77,6 +77,7 @@ import argparse  # noqa: E402 - after the bootstrap above
 import collections  # noqa: E402
 import contextlib  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import selectors  # noqa: E402
 import signal  # noqa: E402
 import stat  # noqa: E402
@@ -169,11 +170,17 @@ def _shard(text: str) -> tuple[int, int]:
     return k, n
 
 
-def _positive(kind):
+def _positive(kind, *, least=None, finite=False):
+    """A parser of numbers > 0 (>= least when given; finite ones only when finite)."""
+
     def parse(text):
         value = kind(text)
+        if least is not None and not value >= least:
+            raise argparse.ArgumentTypeError(f"must be >= {least}, got {text!r}")
         if not value > 0:
             raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+        if finite and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
         return value
 
     return parse
@@ -227,10 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="an empty is a ray along its axis or the whole line (default RAY)")
     parser.add_argument("--empty-axis", choices=tuple(AXES), default="Z",
                         help="the empty's local axis (default Z)")
-    parser.add_argument("--proxy-sides", type=_positive(int), default=256, metavar="N",
+    # A polygon has 3 sides at least (else every file's check fails on its own); an infinite
+    # tolerance scale has no tolerance to print or report.
+    parser.add_argument("--proxy-sides", type=_positive(int, least=3), default=256, metavar="N",
                         help="sides of the proxy mesh that spots, cone empties and marked cones "
                         "are raycast against (default 256)")
-    parser.add_argument("--tolerance-scale", type=_positive(float), default=1.0,
+    parser.add_argument("--tolerance-scale", type=_positive(float, finite=True), default=1.0,
                         metavar="S", help="multiply the raycast tolerance (default 1)")
     parser.add_argument("--write-expectations", action="store_true",
                         help="write a copy of each file with the counts found as its stored "

@@ -565,6 +565,13 @@ def test_help_and_usage_errors(cli):
     assert "cannot stall the run (default 600;" in " ".join(shown.stdout.split())
     assert cli.run().returncode == 2
     assert cli.run("x.blend", "--shard", "3/2").returncode == 2
+    # Refused before any file is checked, with the reason (not one error row per file, nor a
+    # traceback from printing an infinite tolerance).
+    for flags, reason in ((["--proxy-sides", "2"], "--proxy-sides: must be >= 3"),
+                          (["--tolerance-scale", "inf"], "--tolerance-scale: must be finite")):
+        refused = cli.run("x.blend", *flags)
+        assert refused.returncode == 2 and reason in refused.stderr, refused.stderr
+        assert "Traceback" not in refused.stderr and "x.blend" not in refused.stdout
 
 
 def test_a_crash_on_one_file_costs_only_that_file(tmp_path):
