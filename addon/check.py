@@ -931,7 +931,11 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     batches, skipped = read_lines(others, depsgraph, edge_mode=options["edge_mode"],
                                   empty_mode=options["empty_mode"],
                                   empty_axis=options["empty_axis"])
-    expected = _expectations(scene)
+    try:
+        expected, unreadable = _expectations(scene), None
+    except CheckError as exc:
+        # Still an error, but after the copies: --write-expectations is how it gets repaired.
+        expected, unreadable = None, exc
     notes = []
     if len(bpy.data.scenes) > 1:
         # Only the scene the file opens in is checked: say which, so that a wrong one is seen.
@@ -969,6 +973,8 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     if markers_path:
         _save_copy(bpy, path, markers_path, scene, hits=(table, cones, batches),
                    marker_type=options["marker_type"])
+    if unreadable is not None:
+        raise unreadable
 
 
 def _collection(bpy, name):
@@ -1128,6 +1134,12 @@ def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_t
 
     if counts is not None:
         previous = scene.get(EXPECTED_KEY)
+        # A group or array property (a broken expectation) is a view into the scene, freed
+        # once replaced: keep a copy to put back.
+        if hasattr(previous, "to_dict"):
+            previous = previous.to_dict()
+        elif hasattr(previous, "to_list"):
+            previous = previous.to_list()
         scene[EXPECTED_KEY] = json.dumps(counts, sort_keys=True)
         _save(bpy, target)
         if previous is None:

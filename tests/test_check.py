@@ -642,6 +642,45 @@ def test_a_file_saved_in_edit_mode_is_checked_with_all_its_edges(cli, files, tmp
     assert (row["status"], row["lines"], row["hits"], row["raycast_hits"]) == ("pass", 5, 8, 8)
 
 
+EXPECTATION_SETTER = """\
+import os, sys, bpy
+source, target = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
+if target.endswith("group.blend"):
+    bpy.context.scene["cone_hits_expected"] = {"Cone": 6, "Spot": 2}  # a dict, not JSON text
+else:
+    bpy.context.scene["cone_hits_expected"] = '{"Cone": "six"}'
+bpy.ops.wm.save_as_mainfile(filepath=target)
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def test_write_expectations_repairs_an_unreadable_stored_expectation(cli, files, tmp_path):
+    """The row is still an error (what is stored is broken), but the copy is written: it is
+    how the expectation gets repaired. The markers copy keeps what the scene held."""
+    folder, _ = files
+    setter = tmp_path / "set_expectation.py"
+    setter.write_text(EXPECTATION_SETTER)
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    for name in ("group.blend", "text.blend"):
+        made = cli.run_script(str(setter), str(folder / "good.blend"), str(scenes / name))
+        assert made.returncode == 0, made.stdout + made.stderr
+    result = cli.run(scenes, "--write-expectations", "--output-dir", tmp_path / "fixed",
+                     "--save-markers", tmp_path / "markers", "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    rows = _report(tmp_path / "r.json")["files"]
+    assert [row["status"] for row in rows] == ["error", "error"]
+    assert all("is not a JSON" in row["error"] for row in rows), rows
+    fixed = cli.run(tmp_path / "fixed", "--json", tmp_path / "fixed.json")
+    assert fixed.returncode == 0, fixed.stdout + fixed.stderr
+    assert _report(tmp_path / "fixed.json")["summary"]["passed"] == 2
+    assert cli.run(tmp_path / "markers", "--json", tmp_path / "markers.json").returncode == 2
+    assert [row["status"] for row in _report(tmp_path / "markers.json")["files"]] == [
+        "error", "error"]
+
+
 def test_odd_file_names_are_reported_and_printed_without_an_error(cli, files, tmp_path):
     """A name that is not UTF-8 (byte 0xff) and one with an escape character, printed to a
     strict UTF-8 stdout: every output shows them, escaped, and nothing is lost."""
