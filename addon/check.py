@@ -101,6 +101,11 @@ DEFAULT_TIMEOUT = 600.0
 MAX_WAIT = 3600.0
 # The path of the one error row of the reports of a run refused before checking anything.
 REFUSED = "(run refused)"
+# The path of the one error row that a run's reports hold until it writes its own: a run killed
+# outright (SIGKILL, the OOM killer) then leaves this, not an earlier run's reports.
+UNFINISHED = "(run unfinished)"
+# Rows that stand for a run, not a file: merge keeps each one.
+RUN_ROWS = (REFUSED, UNFINISHED)
 
 
 HELP_DESCRIPTION = """\
@@ -420,6 +425,12 @@ def _check(args) -> int:
             # More shards than files: this one has nothing to do, which is not a failure.
             report.say(sys.stderr, f"shard {k}/{n}: no files in this slice\n")
             return 0 if _write_reports(args, []) else 2
+    unfinished = [report.error_row(UNFINISHED, "the run did not finish: it was killed before "
+                                   "it could write its reports")]
+    for path, write in ((args.json, report.write_json), (args.junit, report.write_junit)):
+        if path:
+            with contextlib.suppress(OSError):  # said at the end, when the reports are written
+                write(path, unfinished)
     rows: list[dict | None] = [row for _, _, row in items]
     tasks = collections.deque(
         {"index": i, "path": os.path.abspath(path), "display": path, **copies.get(path, {})}
@@ -644,8 +655,8 @@ def _merge(args) -> int:
             # A file in several reports (overlapping shards, `merge reports/*.json` that takes
             # the last merge's all.json too) is one file of the run, as in one run over them
             # all; reports that disagree about it leave no way to tell which is right. Each
-            # refused run stays an error of its own.
-            seen = first.get(row["path"]) if row["path"] != REFUSED else None
+            # refused or unfinished run stays an error of its own.
+            seen = first.get(row["path"]) if row["path"] not in RUN_ROWS else None
             if seen is None:
                 first[row["path"]] = (len(rows), path)
                 rows.append(row)

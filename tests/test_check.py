@@ -549,6 +549,34 @@ def test_ctrl_c_stops_the_run_and_reports_the_rest_as_not_checked(cli, files, tm
     assert rows[-1]["error"] == "not checked: the run was interrupted"
 
 
+def test_a_run_killed_outright_leaves_no_earlier_runs_reports(cli, files, tmp_path):
+    """SIGKILL (the OOM killer, a scheduler out of patience) gives no chance to write the
+    reports at the end: those of the run before must not stand for this one's."""
+    folder, _ = files
+    many = tmp_path / "many"
+    many.mkdir()
+    for i in range(40):
+        shutil.copy(folder / "good.blend", many / f"s{i:02d}.blend")
+    reports = ["--json", str(tmp_path / "r.json"), "--junit", str(tmp_path / "r.xml")]
+    assert cli.run(many / "s00.blend", *reports).returncode == 0
+    proc = subprocess.Popen([*cli.check, str(many), "--jobs", "1", *reports], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            start_new_session=True)
+    for line in proc.stdout:
+        if line.startswith("file "):  # the table's header: the run has begun
+            os.killpg(proc.pid, signal.SIGKILL)
+            break
+    proc.stdout.read()
+    assert proc.wait(timeout=TIMEOUT) == -signal.SIGKILL
+    rows = _report(tmp_path / "r.json")["files"]
+    assert [(row["path"], row["status"]) for row in rows] == [("(run unfinished)", "error")]
+    assert ET.parse(tmp_path / "r.xml").getroot().get("errors") == "1"
+    # Merge counts each unfinished run, as each refused one.
+    merged = cli.run("merge", tmp_path / "r.json", tmp_path / "r.json", "--json",
+                     tmp_path / "m.json")
+    assert merged.returncode == 2
+
+
 def test_help_and_usage_errors(cli):
     shown = cli.run("--help")
     assert shown.returncode == 0
