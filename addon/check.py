@@ -77,6 +77,7 @@ import argparse  # noqa: E402 - after the bootstrap above
 import collections  # noqa: E402
 import contextlib  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import selectors  # noqa: E402
 import signal  # noqa: E402
 import stat  # noqa: E402
@@ -96,8 +97,15 @@ MAX_LINES_LISTED = 10
 LOG_LINES, LOG_CHARS = 3, 400
 # Seconds a file may take (--timeout): a file that hangs Blender must not stall a run forever.
 DEFAULT_TIMEOUT = 600.0
+# The longest single wait for the checker processes, in seconds (see _Pool._wait).
+MAX_WAIT = 3600.0
 # The path of the one error row of the reports of a run refused before checking anything.
 REFUSED = "(run refused)"
+# The path of the one error row that a run's reports hold until it writes its own: a run killed
+# outright (SIGKILL, the OOM killer) then leaves this, not an earlier run's reports.
+UNFINISHED = "(run unfinished)"
+# Rows that stand for a run, not a file: merge keeps each one.
+RUN_ROWS = (REFUSED, UNFINISHED)
 
 
 HELP_DESCRIPTION = """\
@@ -118,6 +126,13 @@ copies (never over a file checked, nor over each other):
   --save-markers DIR      DIR/<path> with the markers in collection "Cone Hits"
   --write-expectations    <file>.expected.blend, or OUTPUT_DIR/<path> with --output-dir
   <path>: the file's path below the deepest folder that holds all the files checked.
+
+reports (stdout: one row per file and a summary; progress on stderr from {progress} files on):
+  --json PATH   {{"files": [{{"path", "status": "pass" | "fail" | "error", "error", "cones",
+                "lines", "hits", "raycast_hits", "max_deviation", "tolerance", "grazing",
+                "mismatches": [...]}}], "summary": {{"files", "passed", "failed", "errors"}}}}
+  --junit PATH  one test case per file, and one per failing cone
+  A refused run writes both as one error row "(run refused)" saying why.
 
 many files:
   {prog} --shard K/N ... --json part-K.json     (K = 1..N, e.g. a Slurm array task)
@@ -160,11 +175,17 @@ def _shard(text: str) -> tuple[int, int]:
     return k, n
 
 
-def _positive(kind):
+def _positive(kind, *, least=None, finite=False):
+    """A parser of numbers > 0 (>= least when given; finite ones only when finite)."""
+
     def parse(text):
         value = kind(text)
+        if least is not None and not value >= least:
+            raise argparse.ArgumentTypeError(f"must be >= {least}, got {text!r}")
         if not value > 0:
             raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+        if finite and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
         return value
 
     return parse
@@ -178,13 +199,31 @@ def _cores() -> int:
     return os.cpu_count() or 1
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser that remembers why it refused a command line (see main)."""
+
+    failure: str | None = None
+
+    def error(self, message):
+        self.failure = message
+        super().error(message)
+
+
+class _ReportFinder(argparse.ArgumentParser):
+    """Finds --json and --junit in a command line that the real parser refused, quietly."""
+
+    def error(self, message):
+        raise ValueError(message)
+
+
 def build_parser() -> argparse.ArgumentParser:
     # The operator's own tables, so the flags cannot drift from what read_lines accepts.
     from .lines import AXES, EDGE_RANGES, EMPTY_RANGES
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog=_prog(), formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=HELP_DESCRIPTION, epilog=HELP_EPILOG.format(prog=_prog()))
+        description=HELP_DESCRIPTION,
+        epilog=HELP_EPILOG.format(prog=_prog(), progress=PROGRESS_FROM))
     parser.add_argument("files", nargs="*", metavar="FILE",
                         help=".blend files, or folders: every .blend inside (see --recursive)")
     parser.add_argument("--recursive", action="store_true",
@@ -200,10 +239,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="an empty is a ray along its axis or the whole line (default RAY)")
     parser.add_argument("--empty-axis", choices=tuple(AXES), default="Z",
                         help="the empty's local axis (default Z)")
-    parser.add_argument("--proxy-sides", type=_positive(int), default=256, metavar="N",
+    # A polygon has 3 sides at least (else every file's check fails on its own); an infinite
+    # tolerance scale has no tolerance to print or report.
+    parser.add_argument("--proxy-sides", type=_positive(int, least=3), default=256, metavar="N",
                         help="sides of the proxy mesh that spots, cone empties and marked cones "
                         "are raycast against (default 256)")
-    parser.add_argument("--tolerance-scale", type=_positive(float), default=1.0,
+    parser.add_argument("--tolerance-scale", type=_positive(float, finite=True), default=1.0,
                         metavar="S", help="multiply the raycast tolerance (default 1)")
     parser.add_argument("--write-expectations", action="store_true",
                         help="write a copy of each file with the counts found as its stored "
@@ -225,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar="SECONDS",
                         help="a file taking longer is an error (its process is killed), so "
                         "that one hanging file cannot stall the run (default "
-                        f"{DEFAULT_TIMEOUT:g})")
+                        f"{DEFAULT_TIMEOUT:g}; inf: no limit)")
     parser.add_argument("--shard", type=_shard, metavar="K/N",
                         help="check only the K-th of N interleaved slices of the sorted files")
     # The checker processes this one starts (see _Worker); not for users.
@@ -235,11 +276,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def build_merge_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog=_prog() + " merge",
         description="Combine JSON reports (e.g. of --shard runs) into one: same summary and "
         "exit code as one run over all their files; the rows report by report, in the order "
-        "given, without notes. A report that cannot be read counts as an error row.")
+        "given, without notes. A file in several reports counts once (an error when they "
+        "disagree about it); a report that cannot be read counts as an error row.")
     parser.add_argument("reports", nargs="+", metavar="REPORT.json")
     parser.add_argument("--json", metavar="PATH", help="write the combined JSON report here")
     parser.add_argument("--junit", metavar="PATH", help="write combined JUnit XML here")
@@ -249,9 +291,16 @@ def build_merge_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = _command_line() if argv is None else argv
     try:
-        if argv[:1] == ["merge"]:
-            return _merge(build_merge_parser().parse_args(argv[1:]))
-        args = build_parser().parse_args(argv)
+        merge = argv[:1] == ["merge"]
+        parser = build_merge_parser() if merge else build_parser()
+        try:
+            args = parser.parse_args(argv[1:] if merge else argv)
+        except SystemExit:
+            if parser.failure:
+                _refuse_command_line(argv, parser.failure)
+            raise
+        if merge:
+            return _merge(args)
         if args.worker is not None:
             return _worker(json.loads(args.worker), args.result_fd)
         return _check(args)
@@ -274,7 +323,10 @@ def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict
     files, errors = [], {}
     for argument in arguments:
         if os.path.isdir(argument):
-            for folder, subfolders, names in os.walk(argument):
+            # A folder that cannot be listed (no permission, a stale network mount) is an error
+            # row: os.walk would skip it silently, and its files with it.
+            for folder, subfolders, names in os.walk(argument, onerror=lambda exc: _error(
+                    errors, exc.filename, f"folder cannot be read ({exc.strerror})")):
                 subfolders.sort()
                 # Any case (SCENE.BLEND from a Windows share), but not the .blend1 backups.
                 for name in sorted(n for n in names if n.lower().endswith(".blend")):
@@ -371,8 +423,14 @@ def _check(args) -> int:
         items = items[k - 1::n]
         if not items:
             # More shards than files: this one has nothing to do, which is not a failure.
-            print(f"shard {k}/{n}: no files in this slice", file=sys.stderr)
+            report.say(sys.stderr, f"shard {k}/{n}: no files in this slice\n")
             return 0 if _write_reports(args, []) else 2
+    unfinished = [report.error_row(UNFINISHED, "the run did not finish: it was killed before "
+                                   "it could write its reports")]
+    for path, write in ((args.json, report.write_json), (args.junit, report.write_junit)):
+        if path:
+            with contextlib.suppress(OSError):  # said at the end, when the reports are written
+                write(path, unfinished)
     rows: list[dict | None] = [row for _, _, row in items]
     tasks = collections.deque(
         {"index": i, "path": os.path.abspath(path), "display": path, **copies.get(path, {})}
@@ -385,8 +443,11 @@ def _check(args) -> int:
         rows[index] = row
         finished += 1
         if len(rows) >= PROGRESS_FROM:
-            print(f"[{finished}/{len(rows)} {time.monotonic() - started:.0f} s] "
-                  f"{row['path']}: {row['status']}", file=sys.stderr, flush=True)
+            # Through say(): `2>&1 | head` closes this pipe too, and the run must go on.
+            # The path as the table prints it: a newline or an escape sequence in a name must
+            # not break the progress lines or act on the terminal.
+            report.say(sys.stderr, f"[{finished}/{len(rows)} {time.monotonic() - started:.0f} s] "
+                       f"{report.printable(row['path'])}: {row['status']}\n")
         # Rows in the order of the file list, each as soon as those before it are done.
         while printed < len(rows) and rows[printed] is not None:
             table.row(rows[printed])
@@ -395,7 +456,11 @@ def _check(args) -> int:
     options = {key: getattr(args, key) for key in (
         "collection", "edge_mode", "empty_mode", "empty_axis", "proxy_sides", "tolerance_scale",
         "marker_type")}
-    previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+    # SIGTERM: a scheduler cancelling the job; SIGINT: Ctrl+C, which a Blender binary's own
+    # handler would only note, checking on for hours, and a second Ctrl+C would kill it
+    # before any report is written.
+    previous = {sig: signal.signal(sig, _raise_interrupted)
+                for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         for index, row in enumerate(list(rows)):
             if row is not None:
@@ -408,7 +473,9 @@ def _check(args) -> int:
                     done(i, report.error_row(items[i][1], "not checked: the run was interrupted"))
         table.summary(rows, time.monotonic() - started)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            # None: a handler that Python did not install (Blender's), which cannot be put back.
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
         # Whatever went wrong above (even printing a row), the finished rows are reported.
         rows = [row if row is not None else report.error_row(
             items[i][1], "not checked: the checker failed") for i, row in enumerate(rows)]
@@ -426,10 +493,29 @@ def _refuse(message: str, args=None, files=()) -> int:
     Given the arguments, the reports are written too, as one error row saying why, unless
     writing them would replace an input or both are one file: a previous run's reports left in
     place would be taken (by `merge`, by CI) for this run's."""
-    print(f"{_prog()}: error: {message}", file=sys.stderr)
+    report.say(sys.stderr, f"{_prog()}: error: {message}\n")
     if args is not None and _reports_writable(args, files):
         _write_reports(args, [report.error_row(REFUSED, f"the run was refused: {message}")])
     return 2
+
+
+def _refuse_command_line(argv: list[str], message: str) -> None:
+    """The reports of a command line that argparse refused (it has said why): replaced by one
+    error row, as _refuse does, so that no earlier run's are taken for this one's -- a job
+    array task given --shard 0/16 must not leave its slice out of the merge unnoticed. Written
+    only where they surely are reports: not onto a file the command line names, nor a .blend."""
+    finder = _ReportFinder(add_help=False)
+    finder.add_argument("--json")
+    finder.add_argument("--junit")
+    try:
+        found, rest = finder.parse_known_args(argv)
+    except ValueError:
+        return
+    if any(path and path.lower().endswith(".blend") for path in (found.json, found.junit)):
+        return
+    named = [argument for argument in rest if os.path.isfile(argument)]
+    if _report_path_problem(found) is None and _reports_writable(found, named):
+        _write_reports(found, [report.error_row(REFUSED, f"the run was refused: {message}")])
 
 
 def _reports_writable(args, files) -> bool:
@@ -445,6 +531,10 @@ def _usage_problem(args) -> str | None:
     for flag, path in (("--save-markers", args.save_markers), ("--output-dir", args.output_dir)):
         if path == "":
             return f"{flag}: the path is empty (give a folder)"
+        problem = path and _folder_problem(path)
+        if problem:
+            # Else every file's copy fails on its own, after its whole check.
+            return f"{flag} {path}: {problem}"
     if args.output_dir and not args.write_expectations:
         return "--output-dir is where --write-expectations writes: give both"
     return None
@@ -465,13 +555,22 @@ def _report_path_problem(args) -> str | None:
             return f"{flag}: the path is empty (give a file)"
         if os.path.isdir(path):
             return f"{flag} {path}: is a folder, not a file"
-        folder = os.path.dirname(os.path.abspath(path))
-        while not os.path.lexists(folder):
-            folder = os.path.dirname(folder)
-        if not os.path.isdir(folder):
-            return f"{flag} {path}: {folder} is not a folder"
-        if not os.access(folder, os.W_OK | os.X_OK):
-            return f"{flag} {path}: cannot write in {folder} (permission denied)"
+        problem = _folder_problem(os.path.dirname(os.path.abspath(path)))
+        if problem:
+            return f"{flag} {path}: {problem}"
+    return None
+
+
+def _folder_problem(folder: str) -> str | None:
+    """Why files cannot be written in folder (None when they can): the nearest existing path
+    at or above it counts, since the missing folders are made."""
+    folder = os.path.abspath(folder)
+    while not os.path.lexists(folder):
+        folder = os.path.dirname(folder)
+    if not os.path.isdir(folder):
+        return f"{folder} is not a folder"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"cannot write in {folder} (permission denied)"
     return None
 
 
@@ -532,8 +631,8 @@ def _write_reports(args, rows) -> bool:
         try:
             write(path, rows)
         except OSError as exc:
-            print(f"{_prog()}: error: could not write the {what} to {path}: "
-                  f"{exc.strerror or exc}", file=sys.stderr)
+            report.say(sys.stderr, f"{_prog()}: error: could not write the {what} to {path}: "
+                       f"{exc.strerror or exc}\n")
             ok = False
     return ok
 
@@ -542,12 +641,29 @@ def _merge(args) -> int:
     problem = _report_path_problem(args)
     if problem:
         return _refuse(problem)
-    rows = []
+    rows, first, disputed, taken = [], {}, set(), set()
     for path in args.reports:
+        if _identity(path) in taken:
+            continue  # one report given twice (by a glob and by name) is read once
+        taken.add(_identity(path))
         try:
-            rows += report.read_json(path)
+            read = report.read_json(path)
         except (OSError, ValueError) as exc:
             rows.append(report.error_row(path, f"not a readable check report: {exc}"))
+            continue
+        for row in read:
+            # A file in several reports (overlapping shards, `merge reports/*.json` that takes
+            # the last merge's all.json too) is one file of the run, as in one run over them
+            # all; reports that disagree about it leave no way to tell which is right. Each
+            # refused or unfinished run stays an error of its own.
+            seen = first.get(row["path"]) if row["path"] not in RUN_ROWS else None
+            if seen is None:
+                first[row["path"]] = (len(rows), path)
+                rows.append(row)
+            elif seen[0] not in disputed and rows[seen[0]] != row:
+                disputed.add(seen[0])
+                rows[seen[0]] = report.error_row(
+                    row["path"], f"the reports disagree about this file: {seen[1]}, {path}")
     table = report.Table([row["path"] for row in rows], sys.stdout)
     for row in rows:
         table.row(row)
@@ -629,7 +745,10 @@ class _Pool:
         """How long to wait for a worker: until the nearest --timeout deadline, if any."""
         deadlines = [w.since + self.timeout for w in workers
                      if w.task and self.timeout and not w.timed_out]
-        return max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
+        if not deadlines:
+            return None
+        # Capped: the selector takes no wait as long as --timeout inf (no limit) or 1e12.
+        return min(max(0.0, min(deadlines) - time.monotonic()), MAX_WAIT)
 
     def run(self, tasks: collections.deque, done) -> None:
         selector = selectors.DefaultSelector()
@@ -823,7 +942,11 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     batches, skipped = read_lines(others, depsgraph, edge_mode=options["edge_mode"],
                                   empty_mode=options["empty_mode"],
                                   empty_axis=options["empty_axis"])
-    expected = _expectations(scene)
+    try:
+        expected, unreadable = _expectations(scene), None
+    except CheckError as exc:
+        # Still an error, but after the copies: --write-expectations is how it gets repaired.
+        expected, unreadable = None, exc
     notes = []
     if len(bpy.data.scenes) > 1:
         # Only the scene the file opens in is checked: say which, so that a wrong one is seen.
@@ -861,6 +984,8 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     if markers_path:
         _save_copy(bpy, path, markers_path, scene, hits=(table, cones, batches),
                    marker_type=options["marker_type"])
+    if unreadable is not None:
+        raise unreadable
 
 
 def _collection(bpy, name):
@@ -1010,14 +1135,24 @@ def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_t
     file checked replaces the open one)."""
     if os.path.exists(target) and os.path.samefile(target, original):
         raise CheckError(f"refusing to overwrite the original with a copy: {target}")
-    os.makedirs(os.path.dirname(target), exist_ok=True)
+    try:
+        os.makedirs(os.path.dirname(target), exist_ok=True)
+    except OSError as exc:
+        raise CheckError(f"could not write the copy {target}: {exc.strerror or exc} "
+                         f"({exc.filename})") from None
     from . import markers
     from .properties import DEFAULT_COLLECTION
 
     if counts is not None:
         previous = scene.get(EXPECTED_KEY)
+        # A group or array property (a broken expectation) is a view into the scene, freed
+        # once replaced: keep a copy to put back.
+        if hasattr(previous, "to_dict"):
+            previous = previous.to_dict()
+        elif hasattr(previous, "to_list"):
+            previous = previous.to_list()
         scene[EXPECTED_KEY] = json.dumps(counts, sort_keys=True)
-        bpy.ops.wm.save_as_mainfile(filepath=target, copy=True)
+        _save(bpy, target)
         if previous is None:
             del scene[EXPECTED_KEY]
         else:
@@ -1031,7 +1166,14 @@ def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_t
             markers.add_vertices(table, cones, batches, collection)
         else:
             markers.add_empties(table, cones, batches, collection)
-    bpy.ops.wm.save_as_mainfile(filepath=target, copy=True)
+    _save(bpy, target)
+
+
+def _save(bpy, target):
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=target, copy=True)
+    except RuntimeError as exc:  # a full disk, a folder in the way
+        raise CheckError(f"could not write the copy {target}: {_blender_message(exc)}") from None
 
 
 if __name__ == "__main__":

@@ -86,10 +86,39 @@ def read_json(path: str) -> list[dict]:
         raise ValueError(f"{path}: not a cone-hits check report (no 'files' list)")
     rows = report["files"]
     for row in rows:
-        missing = [key for key in ROW_KEYS if key not in row]
-        if missing or row["status"] not in STATUSES:
-            raise ValueError(f"{path}: a row lacks {missing or 'a valid status'}: {row!r:.200}")
+        problem = _row_problem(row)
+        if problem:
+            raise ValueError(f"{path}: {problem}: {row!r:.200}")
     return rows
+
+
+def _row_problem(row) -> str | None:
+    """What makes row no row of a report (None when it is one): the table and the JUnit XML
+    format every field, so a hand-edited or foreign report must fail here, as one error row,
+    not with a traceback halfway through the merge."""
+    if not isinstance(row, dict):
+        return "a row is not an object"
+    missing = [key for key in ROW_KEYS if key not in row]
+    if missing:
+        return f"a row lacks {missing}"
+    if not isinstance(row["path"], str) or row["status"] not in STATUSES:
+        return "a row lacks a path or a valid status"
+    if not (row["error"] is None or isinstance(row["error"], str)):
+        return "a row's error is not a string"
+    for key in ("cones", "lines", "hits", "raycast_hits", "grazing", "max_deviation",
+                "tolerance"):
+        value = row[key]
+        # json.load takes NaN and Infinity, which write_json (strict JSON) would refuse.
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not (value is None or (number and math.isfinite(value))):
+            return f"a row's {key} is not a finite number"
+    if (row["max_deviation"] is None) != (row["tolerance"] is None):
+        return "a row has one of max_deviation and tolerance"
+    if not isinstance(row["mismatches"], list) or not all(
+            isinstance(m, dict) and isinstance(m.get("cone"), str)
+            and isinstance(m.get("message"), str) for m in row["mismatches"]):
+        return "a row's mismatches are not a list of objects with a cone and a message"
+    return None
 
 
 def _write_atomically(path: str, text: str) -> None:
@@ -134,42 +163,49 @@ def _status(row: dict) -> str:
     return "pass" + note
 
 
+def say(stream, text: str) -> bool:
+    """Write text to stream (stdout, stderr) and flush it; False when it cannot be written.
+
+    A reader that closed the pipe (`... | head`, `2>&1 | head`), or a log on a full disk, costs
+    neither the check nor the reports: the stream's descriptor then leads to os.devnull, so
+    that later writes (and the interpreter's last flush of what is still buffered) go nowhere
+    instead of failing.
+    stream None: Python's sys.stderr when the process was started with it closed (2>&-)."""
+    if stream is None:
+        return False
+    try:
+        try:
+            stream.write(text)
+        except UnicodeEncodeError:
+            # A stream that cannot take every character (PYTHONIOENCODING=ascii, a C locale).
+            encoding = getattr(stream, "encoding", None) or "ascii"
+            stream.write(text.encode(encoding, "backslashreplace").decode(encoding))
+        stream.flush()
+    except OSError:  # BrokenPipeError, or ENOSPC / EIO from a file
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, stream.fileno())
+            os.close(devnull)
+        return False
+    return True
+
+
 class Table:
     """Rows printed as they come, with columns sized for the longest file name."""
 
     def __init__(self, paths: list[str], stream):
-        self.width = max([len(HEADER[0]), *(len(_printable(p)) for p in paths)])
+        self.width = max([len(HEADER[0]), *(len(printable(p)) for p in paths)])
         self.stream = stream
         self._line(HEADER)
 
     def _line(self, cells):
         file, cones, lines, hits, deviation, grazing, status = cells
-        self._write(f"{_printable(file):<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
-                    f"{deviation:>17}  {grazing:>7}  {_printable(status)}\n")
+        self._write(f"{printable(file):<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
+                    f"{deviation:>17}  {grazing:>7}  {printable(status)}\n")
 
     def _write(self, text: str) -> None:
-        if self.stream is None:
-            return
-        try:
-            try:
-                self.stream.write(text)
-            except UnicodeEncodeError:
-                # A stream that cannot take every character (PYTHONIOENCODING=ascii, a C locale).
-                encoding = getattr(self.stream, "encoding", None) or "ascii"
-                self.stream.write(text.encode(encoding, "backslashreplace").decode(encoding))
-            self.stream.flush()
-        except BrokenPipeError:
-            self._reader_gone()
-
-    def _reader_gone(self) -> None:
-        """The reader closed the pipe (`... | head`): print no more, but check on and write the
-        reports. The stream's descriptor then leads to os.devnull, so that the interpreter's
-        last flush of what is still buffered does not fail either."""
-        with contextlib.suppress(AttributeError, OSError, ValueError):
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, self.stream.fileno())
-            os.close(devnull)
-        self.stream = None
+        if self.stream is not None and not say(self.stream, text):
+            self.stream = None
 
     def row(self, row: dict) -> None:
         self._line((row["path"], _number(row["cones"]), _number(row["lines"]),
@@ -184,7 +220,7 @@ class Table:
         self._write(f"{files}{took}: {s['passed']} passed, {s['failed']} failed, {errors}\n")
 
 
-def _printable(text: str) -> str:
+def printable(text: str) -> str:
     # One line per file, and nothing a terminal would act on (an escape sequence in a name).
     return CONTROL.sub(lambda m: m[0].encode("unicode_escape").decode("ascii"),
                        displayable(text))

@@ -425,6 +425,66 @@ def test_merge_counts_an_unreadable_report_as_an_error(cli, files, tmp_path):
                                                         "errors": 2}
 
 
+def _plain_row(path, **changes):
+    row = {"path": path, "status": "pass", "error": None, "cones": 1, "lines": 2, "hits": 2,
+           "raycast_hits": 2, "max_deviation": 0.001, "tolerance": 0.002, "grazing": 0,
+           "mismatches": []}
+    return {**row, **changes}
+
+
+def test_merge_takes_a_malformed_report_as_one_error_row(tmp_path):
+    from addon import check
+
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps({"files": [_plain_row("a.blend")]}))
+    malformed = {
+        "not_a_row": "[5]",
+        "no_path": json.dumps([_plain_row(None)]),
+        "bad_mismatch": json.dumps([_plain_row("b.blend", status="fail", mismatches=[{}])]),
+        "text_count": json.dumps([_plain_row("c.blend", hits="2")]),
+        "nan": json.dumps([_plain_row("d.blend", max_deviation=float("nan"))]),
+    }
+    for name, files in malformed.items():
+        (tmp_path / f"{name}.json").write_text(f'{{"files": {files}}}')
+    reports = [str(good), *(str(tmp_path / f"{name}.json") for name in malformed)]
+    assert check.main(["merge", *reports, "--json", str(tmp_path / "m.json"), "--junit",
+                       str(tmp_path / "m.xml")]) == 2
+    rows = _report(tmp_path / "m.json")["files"]
+    assert [row["path"] for row in rows] == ["a.blend", *reports[1:]]
+    assert all("not a readable check report" in row["error"] for row in rows[1:]), rows
+    ET.parse(tmp_path / "m.xml")
+
+
+def test_merge_counts_a_file_in_overlapping_reports_once(tmp_path):
+    from addon import check
+
+    a, b, c = _plain_row("a.blend"), _plain_row("b.blend"), _plain_row("c.blend")
+    failed_a = _plain_row("a.blend", status="fail", mismatches=[
+        {"check": "expected_hits", "cone": "Cone", "message": "cone 'Cone' has 2 hits"}])
+    # Each refused run is an error of its own, even with the same reason.
+    refused = _plain_row(check.REFUSED, status="error", error="the run was refused: x")
+    parts = {"p1": [a, b, refused], "p2": [b, c, refused], "p3": [failed_a]}
+    for name, rows in parts.items():
+        (tmp_path / f"{name}.json").write_text(json.dumps({"files": rows}))
+    reports = [str(tmp_path / f"{name}.json") for name in parts]
+    assert check.main(["merge", *reports, reports[0], "--json", str(tmp_path / "m.json")]) == 2
+    merged = _report(tmp_path / "m.json")
+    assert [row["path"] for row in merged["files"]] == [
+        "a.blend", "b.blend", check.REFUSED, "c.blend", check.REFUSED]
+    assert merged["files"][0]["error"] == (
+        f"the reports disagree about this file: {reports[0]}, {reports[2]}")
+    assert merged["files"][1] == b and merged["files"][3] == c
+    assert merged["summary"] == {"files": 5, "passed": 2, "failed": 0, "errors": 3}
+
+
+def test_a_timeout_of_inf_or_a_huge_one_is_no_limit(cli, files, tmp_path):
+    folder, _ = files
+    for timeout in ("inf", "1e12"):
+        result = cli.run(folder / "good.blend", "--timeout", timeout, "--json", tmp_path / "r.json")
+        assert result.returncode == 0, result.stdout + result.stderr
+        assert _report(tmp_path / "r.json")["summary"]["passed"] == 1
+
+
 def test_each_file_over_the_timeout_is_an_error_and_the_run_goes_on(cli, files, tmp_path):
     folder, _ = files
     result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "0.001",
@@ -466,6 +526,57 @@ def test_sigterm_keeps_the_finished_rows_and_reports_the_rest_as_not_checked(cli
     assert rows[-1]["error"] == "not checked: the run was interrupted"
 
 
+def test_ctrl_c_stops_the_run_and_reports_the_rest_as_not_checked(cli, files, tmp_path):
+    """Ctrl+C in a terminal sends SIGINT to the whole process group, the checker processes
+    too; a Blender binary's own handler would only print a notice and go on."""
+    folder, _ = files
+    many = tmp_path / "many"
+    many.mkdir()
+    for i in range(40):
+        shutil.copy(folder / "good.blend", many / f"s{i:02d}.blend")
+    proc = subprocess.Popen([*cli.check, str(many), "--jobs", "1", "--json",
+                             str(tmp_path / "r.json")], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    for line in proc.stdout:
+        if line.startswith(str(many)):  # the first finished row
+            os.killpg(proc.pid, signal.SIGINT)
+            break
+    proc.stdout.read()
+    assert proc.wait(timeout=TIMEOUT) == 2
+    rows = _report(tmp_path / "r.json")["files"]
+    assert len(rows) == 40
+    assert rows[0]["status"] == "pass"
+    assert rows[-1]["error"] == "not checked: the run was interrupted"
+
+
+def test_a_run_killed_outright_leaves_no_earlier_runs_reports(cli, files, tmp_path):
+    """SIGKILL (the OOM killer, a scheduler out of patience) gives no chance to write the
+    reports at the end: those of the run before must not stand for this one's."""
+    folder, _ = files
+    many = tmp_path / "many"
+    many.mkdir()
+    for i in range(40):
+        shutil.copy(folder / "good.blend", many / f"s{i:02d}.blend")
+    reports = ["--json", str(tmp_path / "r.json"), "--junit", str(tmp_path / "r.xml")]
+    assert cli.run(many / "s00.blend", *reports).returncode == 0
+    proc = subprocess.Popen([*cli.check, str(many), "--jobs", "1", *reports], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            start_new_session=True)
+    for line in proc.stdout:
+        if line.startswith("file "):  # the table's header: the run has begun
+            os.killpg(proc.pid, signal.SIGKILL)
+            break
+    proc.stdout.read()
+    assert proc.wait(timeout=TIMEOUT) == -signal.SIGKILL
+    rows = _report(tmp_path / "r.json")["files"]
+    assert [(row["path"], row["status"]) for row in rows] == [("(run unfinished)", "error")]
+    assert ET.parse(tmp_path / "r.xml").getroot().get("errors") == "1"
+    # Merge counts each unfinished run, as each refused one.
+    merged = cli.run("merge", tmp_path / "r.json", tmp_path / "r.json", "--json",
+                     tmp_path / "m.json")
+    assert merged.returncode == 2
+
+
 def test_help_and_usage_errors(cli):
     shown = cli.run("--help")
     assert shown.returncode == 0
@@ -473,10 +584,22 @@ def test_help_and_usage_errors(cli):
                  "--proxy-sides", "--tolerance-scale", "--write-expectations", "--save-markers",
                  "--json", "--junit", "--jobs", "--isolate", "--timeout", "--shard", "merge"):
         assert flag in shown.stdout
+    # The report formats are part of the help: their key names are a public interface.
+    for key in ('"files"', '"path"', '"status"', '"error"', '"cones"', '"lines"', '"hits"',
+                '"raycast_hits"', '"max_deviation"', '"tolerance"', '"grazing"', '"mismatches"',
+                '"summary"', '"passed"', '"failed"', '"errors"', "one per failing cone"):
+        assert key in shown.stdout, key
     # One hanging file must not stall a run forever: --timeout has a default, and says so.
-    assert "cannot stall the run (default 600)" in " ".join(shown.stdout.split())
+    assert "cannot stall the run (default 600;" in " ".join(shown.stdout.split())
     assert cli.run().returncode == 2
     assert cli.run("x.blend", "--shard", "3/2").returncode == 2
+    # Refused before any file is checked, with the reason (not one error row per file, nor a
+    # traceback from printing an infinite tolerance).
+    for flags, reason in ((["--proxy-sides", "2"], "--proxy-sides: must be >= 3"),
+                          (["--tolerance-scale", "inf"], "--tolerance-scale: must be finite")):
+        refused = cli.run("x.blend", *flags)
+        assert refused.returncode == 2 and reason in refused.stderr, refused.stderr
+        assert "Traceback" not in refused.stderr and "x.blend" not in refused.stdout
 
 
 def test_a_crash_on_one_file_costs_only_that_file(tmp_path):
@@ -547,6 +670,45 @@ def test_a_file_saved_in_edit_mode_is_checked_with_all_its_edges(cli, files, tmp
     assert (row["status"], row["lines"], row["hits"], row["raycast_hits"]) == ("pass", 5, 8, 8)
 
 
+EXPECTATION_SETTER = """\
+import os, sys, bpy
+source, target = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
+if target.endswith("group.blend"):
+    bpy.context.scene["cone_hits_expected"] = {"Cone": 6, "Spot": 2}  # a dict, not JSON text
+else:
+    bpy.context.scene["cone_hits_expected"] = '{"Cone": "six"}'
+bpy.ops.wm.save_as_mainfile(filepath=target)
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def test_write_expectations_repairs_an_unreadable_stored_expectation(cli, files, tmp_path):
+    """The row is still an error (what is stored is broken), but the copy is written: it is
+    how the expectation gets repaired. The markers copy keeps what the scene held."""
+    folder, _ = files
+    setter = tmp_path / "set_expectation.py"
+    setter.write_text(EXPECTATION_SETTER)
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    for name in ("group.blend", "text.blend"):
+        made = cli.run_script(str(setter), str(folder / "good.blend"), str(scenes / name))
+        assert made.returncode == 0, made.stdout + made.stderr
+    result = cli.run(scenes, "--write-expectations", "--output-dir", tmp_path / "fixed",
+                     "--save-markers", tmp_path / "markers", "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    rows = _report(tmp_path / "r.json")["files"]
+    assert [row["status"] for row in rows] == ["error", "error"]
+    assert all("is not a JSON" in row["error"] for row in rows), rows
+    fixed = cli.run(tmp_path / "fixed", "--json", tmp_path / "fixed.json")
+    assert fixed.returncode == 0, fixed.stdout + fixed.stderr
+    assert _report(tmp_path / "fixed.json")["summary"]["passed"] == 2
+    assert cli.run(tmp_path / "markers", "--json", tmp_path / "markers.json").returncode == 2
+    assert [row["status"] for row in _report(tmp_path / "markers.json")["files"]] == [
+        "error", "error"]
+
+
 def test_odd_file_names_are_reported_and_printed_without_an_error(cli, files, tmp_path):
     """A name that is not UTF-8 (byte 0xff) and one with an escape character, printed to a
     strict UTF-8 stdout: every output shows them, escaped, and nothing is lost."""
@@ -568,6 +730,41 @@ def test_odd_file_names_are_reported_and_printed_without_an_error(cli, files, tm
     names = {os.path.basename(c.get("name"))
              for c in ET.parse(tmp_path / "r.xml").getroot().iter("testcase")}
     assert names == {"bad\\xffname.blend", "esc[31mred.blend"}
+
+
+def test_progress_prints_odd_file_names_escaped_one_line_each(cli, files, tmp_path):
+    folder, _ = files
+    names = ["esc\x1b[31mred.blend", "new\nline.blend", "a.blend", "b.blend", "c.blend"]
+    for name in names:
+        shutil.copy(folder / "good.blend", tmp_path / name)
+    result = cli.run(tmp_path, "--jobs", "1")
+    assert result.returncode == 0, result.stdout + result.stderr
+    progress = [line for line in result.stderr.splitlines() if line.startswith("[")]
+    assert len(progress) == len(names), result.stderr
+    assert "\x1b" not in result.stderr
+    assert any("esc\\x1b[31mred.blend: pass" in line for line in progress), progress
+    assert any("new\\nline.blend: pass" in line for line in progress), progress
+
+
+def test_a_folder_that_cannot_be_listed_is_an_error_row(tmp_path, monkeypatch):
+    from addon import check
+
+    (tmp_path / "locked").mkdir()
+    (tmp_path / "locked" / "scene.blend").write_bytes(b"")
+    (tmp_path / "open.blend").write_bytes(b"")
+    scandir = os.scandir
+
+    def refusing(path="."):
+        if os.path.basename(os.fspath(path)) == "locked":
+            raise PermissionError(13, "Permission denied", os.fspath(path))
+        return scandir(path)
+
+    # Root may list any folder, so the refusal is made up rather than set with chmod.
+    monkeypatch.setattr(os, "scandir", refusing)
+    files, errors = check._expand([str(tmp_path)], recursive=True)
+    assert files == [str(tmp_path / "open.blend")]
+    assert [(row["path"], row["error"]) for row in errors] == [
+        (str(tmp_path / "locked"), "folder cannot be read (Permission denied)")]
 
 
 def test_the_reports_are_written_even_when_printing_fails(tmp_path, monkeypatch):
@@ -603,6 +800,56 @@ def test_a_reader_that_stops_early_costs_neither_the_check_nor_the_reports(cli, 
     report = _report(tmp_path / "r.json")
     assert report["summary"] == {"files": 3, "passed": 2, "failed": 1, "errors": 0}
     assert process.returncode == 1, stderr  # the failing file's exit code, not a crash's
+
+
+def test_a_reader_of_stdout_and_stderr_that_stops_early_costs_nothing(cli, files, tmp_path):
+    # `... 2>&1 | head -1`: from PROGRESS_FROM files on, progress lines go to stderr, the same
+    # closed pipe; each file must still be checked and reported.
+    folder, _ = files
+    for i in range(5):
+        shutil.copy(folder / "good.blend", tmp_path / f"good{i}.blend")
+    process = subprocess.Popen([*cli.check, *sorted(map(str, tmp_path.glob("*.blend"))),
+                                "--jobs", "1", "--json", str(tmp_path / "r.json")],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               text=True)
+    line = process.stdout.readline()
+    while line and not line.startswith("file "):  # a Blender binary's banner comes first
+        line = process.stdout.readline()
+    process.stdout.close()
+    process.wait(timeout=TIMEOUT)
+    assert line.startswith("file ")
+    report = _report(tmp_path / "r.json")
+    assert report["summary"] == {"files": 5, "passed": 5, "failed": 0, "errors": 0}, report
+    assert process.returncode == 0
+
+
+def test_a_closed_stderr_costs_nothing(cli, files, tmp_path):
+    # `2>&-`: Python then has no sys.stderr at all; progress goes there from PROGRESS_FROM files.
+    folder, _ = files
+    for i in range(5):
+        shutil.copy(folder / "good.blend", tmp_path / f"good{i}.blend")
+    result = subprocess.run([*cli.check, str(tmp_path), "--jobs", "1", "--json",
+                             str(tmp_path / "r.json")], cwd=ROOT, stdout=subprocess.PIPE,
+                            text=True, timeout=TIMEOUT, preexec_fn=lambda: os.close(2))
+    report = _report(tmp_path / "r.json")
+    assert report["summary"] == {"files": 5, "passed": 5, "failed": 0, "errors": 0}, report
+    assert result.returncode == 0 and "Traceback" not in result.stdout, result.stdout
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
+def test_output_onto_a_full_disk_costs_neither_the_check_nor_the_reports(cli, files, tmp_path):
+    folder, _ = files
+    for i in range(5):
+        shutil.copy(folder / "good.blend", tmp_path / f"good{i}.blend")
+    for stdout, stderr in ((subprocess.DEVNULL, "full"), ("full", subprocess.DEVNULL)):
+        with open("/dev/full", "w") as full:
+            result = subprocess.run(
+                [*cli.check, str(tmp_path), "--jobs", "1", "--json", str(tmp_path / "r.json")],
+                cwd=ROOT, timeout=TIMEOUT, stdout=full if stdout == "full" else stdout,
+                stderr=full if stderr == "full" else stderr)
+        report = _report(tmp_path / "r.json")
+        assert report["summary"] == {"files": 5, "passed": 5, "failed": 0, "errors": 0}, report
+        assert result.returncode == 0
 
 
 def test_checker_processes_start_when_the_package_has_another_name(cli, files, tmp_path):
@@ -843,6 +1090,60 @@ def test_a_refused_run_replaces_the_reports_of_the_run_before(cli, files, tmp_pa
     before = hashlib.sha256((work / "scene.blend").read_bytes()).hexdigest()
     assert cli.run(work, "--junit", work / "scene.blend").returncode == 2
     assert hashlib.sha256((work / "scene.blend").read_bytes()).hexdigest() == before
+
+
+def test_a_command_line_that_argparse_refuses_replaces_the_reports_too(cli, files, tmp_path):
+    """A job array task given --shard 0/16 (array indices from 0) must not leave part-0's old
+    report, or none at all, for merge to take: its slice would drop out unnoticed."""
+    folder, _ = files
+    scene = tmp_path / "scene.blend"
+    shutil.copy(folder / "good.blend", scene)
+    reports = ["--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml"]
+    refusals = {
+        "need 1 <= K <= N, got '0/16'": [scene, "--shard", "0/16"],
+        "argument --jobs: must be > 0": [scene, "--jobs", "0"],
+        "invalid choice: 'ALL'": [scene, "--edge-mode", "ALL"],
+        "unrecognized arguments: --frobnicate": [scene, "--frobnicate"],
+    }
+    for reason, flags in refusals.items():
+        assert cli.run(scene, *reports).returncode == 0
+        result = cli.run(*flags, *reports)
+        assert result.returncode == 2 and reason in result.stderr, (reason, result.stderr)
+        _refused_reports(tmp_path, reason)
+    assert cli.run(scene, *reports).returncode == 0
+    shutil.copy(tmp_path / "r.json", tmp_path / "part.json")
+    merged = cli.run("merge", tmp_path / "part.json", "--frobnicate", *reports)
+    assert merged.returncode == 2
+    _refused_reports(tmp_path, "unrecognized arguments: --frobnicate")
+    # Never onto a file that the command line names: it may be an input.
+    before = hashlib.sha256(scene.read_bytes()).hexdigest()
+    assert cli.run(scene, "--shard", "0/2", "--junit", scene).returncode == 2
+    assert hashlib.sha256(scene.read_bytes()).hexdigest() == before
+
+
+def test_a_copy_that_cannot_be_written_is_refused_early_or_named_in_its_row(cli, files,
+                                                                             tmp_path):
+    folder, _ = files
+    for sub in ("a", "b"):
+        (tmp_path / "in" / sub).mkdir(parents=True)
+        shutil.copy(folder / "good.blend", tmp_path / "in" / sub / "scene.blend")
+    (tmp_path / "file").write_text("a file where a folder should be")
+    for flags in (["--save-markers", tmp_path / "file" / "markers"],
+                  ["--write-expectations", "--output-dir", tmp_path / "file"]):
+        result = cli.run(tmp_path / "in", "--recursive", *flags)
+        assert result.returncode == 2
+        assert f"{tmp_path / 'file'} is not a folder" in result.stderr, result.stderr
+        assert "scene.blend" not in result.stdout  # refused before checking anything
+    # A folder in the way of one copy only: that file's row says so, the other is written.
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "a").write_text("in the way")
+    result = cli.run(tmp_path / "in", "--recursive", "--save-markers", tmp_path / "out",
+                     "--json", tmp_path / "r.json")
+    assert result.returncode == 2
+    rows = _report(tmp_path / "r.json")["files"]
+    assert rows[0]["error"].startswith(
+        f"could not write the copy {tmp_path / 'out' / 'a' / 'scene.blend'}: "), rows[0]
+    assert rows[1]["status"] == "pass" and (tmp_path / "out" / "b" / "scene.blend").exists()
 
 
 def test_empty_paths_are_usage_errors(cli, files, tmp_path):
