@@ -137,7 +137,8 @@ reports (stdout: one row per file and a summary; progress on stderr from {progre
 many files:
   {prog} --shard K/N ... --json part-K.json     (K = 1..N, e.g. a Slurm array task)
   {prog} merge part-*.json --json all.json [--junit all.xml]
-  The merged summary and exit code are those of one run over all the files."""
+  The merged rows (in one run's order), summary and exit code are those of one run over all
+  the files (without its notes)."""
 
 
 class Interrupted(Exception):
@@ -279,8 +280,8 @@ def build_merge_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog=_prog() + " merge",
         description="Combine JSON reports (e.g. of --shard runs) into one: same summary and "
-        "exit code as one run over all their files; the rows report by report, in the order "
-        "given, without notes. A file in several reports counts once (an error when they "
+        "exit code as one run over all their files, the rows in the order one run lists them "
+        "(by path), without notes. A file in several reports counts once (an error when they "
         "disagree about it); a report that cannot be read counts as an error row.")
     parser.add_argument("reports", nargs="+", metavar="REPORT.json")
     parser.add_argument("--json", metavar="PATH", help="write the combined JSON report here")
@@ -641,7 +642,7 @@ def _merge(args) -> int:
     problem = _report_path_problem(args)
     if problem:
         return _refuse(problem)
-    rows, first, disputed, taken = [], {}, set(), set()
+    rows, first, disputed, taken, unreadable = [], {}, set(), set(), set()
     for path in args.reports:
         if _identity(path) in taken:
             continue  # one report given twice (by a glob and by name) is read once
@@ -650,6 +651,7 @@ def _merge(args) -> int:
             read = report.read_json(path)
         except (OSError, ValueError) as exc:
             rows.append(report.error_row(path, f"not a readable check report: {exc}"))
+            unreadable.add(id(rows[-1]))
             continue
         for row in read:
             # A file in several reports (overlapping shards, `merge reports/*.json` that takes
@@ -664,6 +666,11 @@ def _merge(args) -> int:
                 disputed.add(seen[0])
                 rows[seen[0]] = report.error_row(
                     row["path"], f"the reports disagree about this file: {seen[1]}, {path}")
+    # One run lists its files sorted; shards interleave that list (and a glob takes part-10
+    # before part-2), so the files' rows are put back in that order, and the rows about reports
+    # (unreadable ones, refused or unfinished runs) follow in the order given.
+    about_reports = {id(row) for row in rows if row["path"] in RUN_ROWS} | unreadable
+    rows.sort(key=lambda row: (True, "") if id(row) in about_reports else (False, row["path"]))
     table = report.Table([row["path"] for row in rows], sys.stdout)
     for row in rows:
         table.row(row)

@@ -402,8 +402,7 @@ def test_shards_partition_the_files_and_merge_gives_the_one_run_report(cli, file
     everything = _report(tmp_path / "all.json")
     combined = _report(tmp_path / "merged.json")
     assert combined["summary"] == everything["summary"]
-    assert sorted(r["path"] for r in combined["files"]) == sorted(
-        r["path"] for r in everything["files"])
+    assert [r["path"] for r in combined["files"]] == [r["path"] for r in everything["files"]]
     assert merged.returncode == whole.returncode == max(s.returncode for s in shards) == 2
     # More shards than files: the surplus ones are empty passes that merge to nothing.
     empty = cli.run(folder, "--shard", "9/9", "--json", tmp_path / "s9.json")
@@ -470,11 +469,30 @@ def test_merge_counts_a_file_in_overlapping_reports_once(tmp_path):
     assert check.main(["merge", *reports, reports[0], "--json", str(tmp_path / "m.json")]) == 2
     merged = _report(tmp_path / "m.json")
     assert [row["path"] for row in merged["files"]] == [
-        "a.blend", "b.blend", check.REFUSED, "c.blend", check.REFUSED]
+        "a.blend", "b.blend", "c.blend", check.REFUSED, check.REFUSED]
     assert merged["files"][0]["error"] == (
         f"the reports disagree about this file: {reports[0]}, {reports[2]}")
-    assert merged["files"][1] == b and merged["files"][3] == c
+    assert merged["files"][1] == b and merged["files"][2] == c
     assert merged["summary"] == {"files": 5, "passed": 2, "failed": 0, "errors": 3}
+
+
+def test_merge_lists_the_files_as_one_run_does(tmp_path):
+    """Shards interleave the sorted list, and a glob takes part-10 before part-2: the merged
+    rows come back in one run's order, the rows about reports after them, in the order given."""
+    from addon import check
+
+    names = [f"s/{name}.blend" for name in ("alpha", "beta", "delta", "gamma", "zeta")]
+    parts = {"part-10": [names[1], names[4]], "part-2": [names[3], names[0]],
+             "part-3": [names[2]]}
+    for name, paths in parts.items():
+        (tmp_path / f"{name}.json").write_text(
+            json.dumps({"files": [_plain_row(path) for path in paths]}))
+    reports = [str(tmp_path / f"{name}.json") for name in parts]
+    broken = tmp_path / "part-0.json"
+    broken.write_text("{")
+    assert check.main(["merge", str(broken), *reports, "--json", str(tmp_path / "m.json")]) == 2
+    rows = _report(tmp_path / "m.json")["files"]
+    assert [row["path"] for row in rows] == [*names, str(broken)]
 
 
 def test_a_timeout_of_inf_or_a_huge_one_is_no_limit(cli, files, tmp_path):
