@@ -192,6 +192,13 @@ def _positive(kind, *, least=None, finite=False):
     return parse
 
 
+def _name(text):
+    """A non-empty name: --collection "" would otherwise quietly mean every collection."""
+    if not text:
+        raise argparse.ArgumentTypeError("must not be empty")
+    return text
+
+
 def _cores() -> int:
     # The cores this process may run on: a batch scheduler (Slurm, cgroups) may grant fewer
     # than the machine has.
@@ -229,9 +236,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help=".blend files, or folders: every .blend inside (see --recursive)")
     parser.add_argument("--recursive", action="store_true",
                         help="folders: also the .blend files in their subfolders")
-    parser.add_argument("--collection", metavar="NAME",
-                        help="line sources only from this collection (cones from the whole "
-                        "scene); a linked one also as \"NAME [LIBRARY.blend]\"; a file "
+    parser.add_argument("--collection", metavar="NAME", type=_name,
+                        help="line sources only from this collection and the ones inside it "
+                        "(cones from the whole scene); a linked one also as \"NAME "
+                        "[LIBRARY.blend]\"; \"Scene Collection\" is the scene's own; a file "
                         "without it, or with several of that name, is an error")
     parser.add_argument("--edge-mode", choices=tuple(EDGE_RANGES), default="SEGMENT",
                         help="a mesh edge is the segment, a ray from its first vertex through "
@@ -944,7 +952,8 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     enabled = [obj for obj in objects if obj.name_full in names]
     cones, bad, others = split_selection(enabled, depsgraph)
     if options.get("collection"):
-        members = {obj.name_full for obj in _collection(bpy, options["collection"]).all_objects}
+        collection = _collection(bpy, scene, options["collection"])
+        members = {obj.name_full for obj in collection.all_objects}
         others = [obj for obj in others if obj.name_full in members]
     batches, skipped = read_lines(others, depsgraph, edge_mode=options["edge_mode"],
                                   empty_mode=options["empty_mode"],
@@ -995,11 +1004,13 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
         raise unreadable
 
 
-def _collection(bpy, name):
+def _collection(bpy, scene, name):
     """The collection --collection NAME names: the one of that name (as Blender stored it, cut
     to its ID name limit), else the one whose name_full it is ("Set [set.blend]": a linked one,
-    which a local one may share a name with). A name that several collections share is an
-    error naming them: picking one would check other lines than the user meant."""
+    which a local one may share a name with), else the scene's own collection, which the
+    Outliner shows by its name ("Scene Collection") but bpy.data.collections does not hold.
+    A name that several collections share is an error naming them: picking one would check
+    other lines than the user meant."""
     from . import markers
 
     stored = markers.stored_name(name)
@@ -1009,6 +1020,8 @@ def _collection(bpy, name):
                          + ", ".join(repr(c.name_full) for c in named))
     if not named:
         named = [c for c in bpy.data.collections if c.name_full == name]
+    if not named and name == scene.collection.name:
+        named = [scene.collection]
     if not named:
         raise CheckError(f"no collection named {name!r}")
     return named[0]

@@ -232,6 +232,12 @@ def test_collection_limits_the_line_sources_and_a_missing_one_is_an_error(cli, f
     absent = cli.run(folder / "good.blend", "--collection", "Nope", "--json", tmp_path / "n.json")
     assert absent.returncode == 2
     assert "no collection named 'Nope'" in _report(tmp_path / "n.json")["files"][0]["error"]
+    # The Outliner's top collection, which bpy.data.collections does not hold, is everything.
+    scene = cli.run(folder / "good.blend", "--collection", "Scene Collection", "--json",
+                    tmp_path / "s.json")
+    everything = cli.run(folder / "good.blend", "--json", tmp_path / "all.json")
+    assert scene.returncode == everything.returncode == 0, scene.stdout
+    assert _report(tmp_path / "s.json") == _report(tmp_path / "all.json")
 
 
 def test_line_options_change_what_is_solved(cli, files, tmp_path):
@@ -614,7 +620,8 @@ def test_help_and_usage_errors(cli):
     # Refused before any file is checked, with the reason (not one error row per file, nor a
     # traceback from printing an infinite tolerance).
     for flags, reason in ((["--proxy-sides", "2"], "--proxy-sides: must be >= 3"),
-                          (["--tolerance-scale", "inf"], "--tolerance-scale: must be finite")):
+                          (["--tolerance-scale", "inf"], "--tolerance-scale: must be finite"),
+                          (["--collection", ""], "--collection: must not be empty")):
         refused = cli.run("x.blend", *flags)
         assert refused.returncode == 2 and reason in refused.stderr, refused.stderr
         assert "Traceback" not in refused.stderr and "x.blend" not in refused.stdout
