@@ -50,65 +50,133 @@ def _bounding_sphere(scene_cone):
     return matrix[:3, :3] @ centre + matrix[:3, 3], radius * stretch
 
 
-def _bounds(batch):
-    """Per-line world AABB of the finite lines (unbounded ones: never culled), and the batch's."""
-    if np.isfinite(batch.t_min).all() and np.isfinite(batch.t_max).all():
-        a = batch.origins + batch.t_min[:, None] * batch.directions
-        b = batch.origins + batch.t_max[:, None] * batch.directions
-        lo, hi = np.minimum(a, b), np.maximum(a, b)
-    else:
-        lo = np.full(batch.origins.shape, -np.inf)
-        hi = np.full(batch.origins.shape, np.inf)
-    return lo, hi, lo.min(axis=0, initial=np.inf), hi.max(axis=0, initial=-np.inf)
+# Batches of fewer lines than this are solved in packs of up to _PACK lines: a scene of
+# thousands of empties or small meshes is as many batches, and a call per (cone, batch) cost a
+# hundred times its solve. A bigger batch is its own pack: copying it would gain nothing.
+_SMALL = 1 << 12
+_PACK = 1 << 16
 
 
-def _candidates(sphere, bounds):
-    """Rows whose AABB reaches the sphere (all rows when the cone is infinite)."""
-    if sphere is None:
-        return None
-    centre, radius = sphere
-    lo, hi, batch_lo, batch_hi = bounds
-    if not (np.isfinite(batch_lo).all() and np.isfinite(batch_hi).all()):
-        return None
-    outside = np.maximum(batch_lo - centre, 0) + np.maximum(centre - batch_hi, 0)
-    if outside @ outside > radius**2:
-        return np.empty(0, dtype=np.int64)
+@dataclass
+class _Pack:
+    """The lines of consecutive batches in one set of arrays, with each line's world box
+    (unbounded for a ray or a line) and the pack's, for the culling."""
+
+    origins: np.ndarray  # (N, 3) world
+    directions: np.ndarray
+    t_min: np.ndarray  # (N,)
+    t_max: np.ndarray
+    index: np.ndarray  # (N,) edge index, -1 for an empty
+    batch: np.ndarray  # (N,) index into all the batches
+    lo: np.ndarray  # (N, 3)
+    hi: np.ndarray
+    box_lo: np.ndarray  # (3,); +inf for no lines, which no sphere reaches
+    box_hi: np.ndarray
+
+
+def _packs(batches) -> list[_Pack]:
+    """The batches in packs, in their order (each cone's hits come in the order of its batches
+    and their lines)."""
+    packs, group, size = [], [], 0
+    for bi, batch in enumerate([*batches, None]):
+        small = batch is not None and len(batch) < _SMALL
+        if small:
+            group.append(bi)
+            size += len(batch)
+        if group and (size >= _PACK or not small):
+            packs.append(_pack([batches[i] for i in group], group))
+            group, size = [], 0
+        if batch is not None and not small:
+            packs.append(_pack([batch], [bi]))
+    return packs
+
+
+def _pack(batches, ids) -> _Pack:
+    def flat(name):  # one batch (the operator's usual case: one mesh) is used without a copy
+        columns = [getattr(b, name) for b in batches]
+        return columns[0] if len(columns) == 1 else np.concatenate(columns)
+
+    origins, directions, t_min, t_max = (flat(n) for n in ("origins", "directions", "t_min",
+                                                           "t_max"))
+    finite = (np.isfinite(t_min) & np.isfinite(t_max))[:, None]
+    with np.errstate(invalid="ignore"):  # inf * 0 on the unbounded lines, replaced below
+        a = origins + t_min[:, None] * directions
+        b = origins + t_max[:, None] * directions
+    lo = np.where(finite, np.minimum(a, b), -np.inf)
+    hi = np.where(finite, np.maximum(a, b), np.inf)
+    return _Pack(origins, directions, t_min, t_max, flat("index"),
+                 np.repeat(ids, [len(b) for b in batches]), lo, hi,
+                 lo.min(axis=0, initial=np.inf), hi.max(axis=0, initial=-np.inf))
+
+
+def _outside(lo, hi, centre):
+    """Squared distances from centre to the boxes [lo, hi] (rows; unbounded sides: 0)."""
     # At most one of the two terms is positive per coordinate.
     gap = np.maximum(lo - centre, 0.0)
     gap += np.maximum(centre - hi, 0.0)
-    return np.flatnonzero(np.einsum("ij,ij->i", gap, gap) <= radius**2)
+    return np.einsum("...i,...i->...", gap, gap)
+
+
+def _candidates(sphere, pack):
+    """Lines of the pack whose box reaches the sphere (None: all of them)."""
+    if sphere is None:
+        return None  # an infinite cone
+    centre, radius = sphere
+    if _outside(pack.box_lo, pack.box_hi, centre) > radius**2:
+        return np.empty(0, dtype=np.int64)
+    if not np.isfinite(pack.lo).any():
+        return None  # rays or lines only: no box to test
+    return np.flatnonzero(_outside(pack.lo, pack.hi, centre) <= radius**2)
 
 
 def to_local(matrix_world: np.ndarray, origins: np.ndarray, directions: np.ndarray):
     """World lines in an object's local frame (float64; t is unchanged by the affine map)."""
     inverse = np.linalg.inv(matrix_world)
-    return origins @ inverse[:3, :3].T + inverse[:3, 3], directions @ inverse[:3, :3].T
+    return _apply(inverse, origins, True), _apply(inverse, directions, False)
+
+
+def _apply(matrix, rows, translate):
+    """matrix (4, 4) applied to rows (n, 3), written out rather than a BLAS product, whose
+    rounding depends on how many rows it gets: an edge has the same local line, and so the same
+    hits, whatever is solved with it. Returned as the transpose of contiguous (3, n) rows, the
+    layout the solver reads columns from."""
+    out = np.empty((3, len(rows)))
+    scratch = np.empty(len(rows))
+    for i in range(3):
+        np.multiply(rows[:, 0], matrix[i, 0], out=out[i])
+        for j in (1, 2):
+            np.multiply(rows[:, j], matrix[i, j], out=scratch)
+            out[i] += scratch
+        if translate:
+            out[i] += matrix[i, 3]
+    return out.T
 
 
 def solve(cones, batches) -> HitTable:
     """All hits of all batches with all cones (SceneCone / LineBatch lists)."""
+    packs = _packs(batches)
     pairs = np.zeros((len(cones), len(batches)), dtype=np.int64)
     parts = []
-    bounds = [_bounds(b) for b in batches]
     for ci, scene_cone in enumerate(cones):
         sphere = _bounding_sphere(scene_cone)
-        for bi, (batch, box) in enumerate(zip(batches, bounds, strict=True)):
-            rows = _candidates(sphere, box)
-            if rows is None:
-                rows = slice(None)
-            elif len(rows) == 0:
+        for pack in packs:
+            rows = _candidates(sphere, pack)
+            if rows is not None and len(rows) == 0:
                 continue
-            origins, directions = batch.origins[rows], batch.directions[rows]
+            some = slice(None) if rows is None else rows
+            origins, directions = pack.origins[some], pack.directions[some]
             hits = intersect(scene_cone.cone,
                              *to_local(scene_cone.matrix_world, origins, directions),
-                             batch.t_min[rows], batch.t_max[rows])
+                             pack.t_min[some], pack.t_max[some])
             # SEGMENT ends may be +-inf (a ray along a generator): only finite ends are hits.
             line, end = np.nonzero(np.isfinite(hits.t))
             t = hits.t[line, end]
             points = origins[line] + t[:, None] * directions[line]
-            pairs[ci, bi] = len(t)
-            parts.append((points, t, hits.kind[line], np.full(len(t), ci), np.full(len(t), bi),
-                          batch.index[rows][line]))
+            source = line if rows is None else rows[line]
+            batch = pack.batch[source]
+            pairs[ci] += np.bincount(batch, minlength=len(batches))
+            parts.append((points, t, hits.kind[line], np.full(len(t), ci), batch,
+                          pack.index[source]))
     if not parts:
         parts = [(np.empty((0, 3)), *(np.empty(0),) * 2, *(np.empty(0, dtype=np.int64),) * 3)]
     points, t, kind, cone, batch, index = (np.concatenate(col) for col in zip(*parts, strict=True))

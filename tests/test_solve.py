@@ -120,6 +120,40 @@ def test_every_cone_meets_every_batch_and_the_table_says_which():
         + [(1, 1, 1)] * 2)
 
 
+def test_many_small_batches_solved_together_give_each_pairs_own_hits_in_order():
+    """Thousands of empties or small meshes are as many batches, solved in packs: each pair's
+    hits must be what solving it alone gives, in batch and line order, whatever the packing
+    (tiny batches, empty ones, big ones between them, rays beside segments, far ones)."""
+    from addon import solve as solve_module
+
+    rng = np.random.default_rng(8)
+    sizes = [1, 0, 3, solve_module._SMALL, 2, 1, 0, solve_module._SMALL + 5, *[1] * 300, 7]
+    batches = []
+    for bi, n in enumerate(sizes):
+        starts = rng.uniform(-6, 6, size=(n, 3)) + (60.0 if bi % 7 == 3 else 0.0)
+        ray = bi % 3 == 0
+        batches.append(batch(starts, rng.normal(size=(n, 3)) * 3, 0.0,
+                             math.inf if ray else 1.0, f"L{bi}"))
+    cones = [scene_cone(Cone((0, 0, 1), (0, 0, -1), 0.5, height=2.0), similarity(1), "A"),
+             scene_cone(Cone((1, 0, 0), (0, 1, 0), 0.3), similarity(2), "B"),
+             scene_cone(Cone((0, 0, 0), (0, 0, 1), 0.7, height=3.0, h_min=1.0, capped=False),
+                        name="C")]
+    table = solve(cones, batches)
+    assert len(solve_module._packs(batches)) < 10  # (else this tests nothing new)
+    for ci, sc in enumerate(cones):
+        for bi, b in enumerate(batches):
+            alone = solve([sc], [b])
+            mine = (table.cone == ci) & (table.batch == bi)
+            assert table.pairs[ci, bi] == len(alone) == mine.sum()
+            np.testing.assert_array_equal(table.t[mine], alone.t)
+            np.testing.assert_array_equal(table.kind[mine], alone.kind)
+            np.testing.assert_array_equal(table.index[mine], alone.index)
+            np.testing.assert_array_equal(table.points[mine], alone.points)
+    key = np.stack([table.cone, table.batch, table.index])
+    assert (np.diff(key[0] * 10**9 + key[1] * 10**5 + key[2]) >= 0).all()
+    assert table.pairs.sum() > 100 and table.lines == sum(sizes)
+
+
 def test_no_batches_or_cones_give_an_empty_table():
     assert len(solve([], [batch([(0, 0, 0)], [(1, 0, 0)])])) == 0
     assert len(solve([scene_cone(Cone((0, 0, 0), (0, 0, 1), 0.5))], [])) == 0
