@@ -615,6 +615,16 @@ def test_invalid_rows_do_not_disturb_their_neighbours():
     np.testing.assert_allclose(hits.t[9] * 1e200, [2.5, 3.5])
 
 
+def test_empty_scalar_ranges_are_invalid_for_every_line():
+    # A scalar range is checked once for the whole batch: [inf, inf] and [-inf, -inf] hold no
+    # real t, even for a line that crosses the cone well clear of every threshold.
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    for t_min, t_max in ((INF, INF), (-INF, -INF)):
+        hits = intersect(cone, [(-3, 0, 1), (0, 0, -1)], [(1, 0, 0), (0, 0, 1)], t_min, t_max)
+        np.testing.assert_array_equal(hits.kind, [Kind.INVALID, Kind.INVALID])
+        assert (hits.count == 0).all() and np.isnan(hits.t).all()
+
+
 def test_points_are_origins_plus_t_directions():
     cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
     hits = intersect(cone, [[-3, 0, 1], [-3, 0.5, 1], [-3, 5, 1]], [1, 0, 0])
