@@ -519,6 +519,17 @@ def test_near_flat_cone():
     assert t[0] == pytest.approx(3 - k * h, rel=1e-6)
 
 
+@pytest.mark.parametrize("z", [1e-8, 7.7e-10, 3e-10])
+def test_short_direction_close_to_the_vertex_keeps_its_roots(z):
+    # The lean tier works in the caller's units: with |D|^2 = 4e-300 and a chord ~1e-9 across,
+    # its delta = -c0 c2 is subnormal (~1e-316) with only a few digits left, so such a row is
+    # the exact tiers' (which normalise D).
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE)
+    hits = intersect(cone, (-3.3 * z, 0, z), (2e-150, 0, 0))
+    want = [z * (3.3 - K) / 2e-150, z * (3.3 + K) / 2e-150]
+    assert_hits((Kind(hits.kind[0]), int(hits.count[0]), hits.t[0]), Kind.CROSSING, want)
+
+
 # Known failure: absolute epsilons make lines parallel to a generator always miss.
 @pytest.mark.parametrize("stretch", [1e-3, 1.0, 1e3])
 @pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
