@@ -478,6 +478,21 @@ def test_segment_ending_on_the_surface_hits_at_its_end(place):
     assert_hits(solve(place, (-1.5, 0, 1), (1, 0, 0), 0, 1, **OPEN), Kind.CROSSING, [1])
 
 
+@pytest.mark.parametrize("cone", [FINITE, OPEN])
+def test_a_hit_on_the_end_of_a_segment_is_put_on_it(place, cone):
+    # Segments from the axis to the surface: their root, computed a few ulps either side of the
+    # end, is reported at the end itself, so t never leaves [t_min, t_max].
+    for h in (0.5, 1.0, 1.7):
+        for phi in np.linspace(0.0, 2.0 * math.pi, 12, endpoint=False):
+            origin, direction = place.line((0, 0, h), (K * h * math.cos(phi),
+                                                       K * h * math.sin(phi), 0))
+            t_max = 1.0 / place.stretch
+            hits = intersect(place.cone(**cone), origin, direction, 0.0, t_max)
+            assert (hits.kind[0], hits.count[0]) == (Kind.CROSSING, 1)
+            assert 0.0 <= hits.t[0, 0] <= t_max
+            assert hits.t[0, 0] == pytest.approx(t_max, rel=1e-8)
+
+
 def test_segment_short_of_the_surface_misses(place):
     assert_hits(solve(place, (-1.5, 0, 1), (1, 0, 0), 0, 0.99, **FINITE), Kind.NONE, [])
 
