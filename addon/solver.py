@@ -796,8 +796,9 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
                 + err1 * err1 + err0 * err2
                 + _SAFETY * 4.0 * _EPS * (c1 * c1 + abs_c0 * abs_c2))
     valid &= np.isfinite(err_disc)
-    # Case 1 (and case 5 needs c1, c0 tests: left to stage 2, it is rare).
-    busy = valid & ((disc >= -err_disc) | (abs_c2 <= err2))
+    # Case 1 (and case 5 needs c1, c0 tests: left to stage 2, it is rare). A c2 within its error
+    # always passes: err_disc holds |c0| err2, which bounds c0 c2 there, and c1^2 >= 0.
+    busy = valid & (disc >= -err_disc)
     if cone._sphere is not None:
         # Outside the bounding sphere of a finite cone, with a margin far above rounding.
         centre, radius = cone._sphere
@@ -852,9 +853,10 @@ def _finish(cone: Cone, g: _Rows):
     linear = zero2 & ~zero1  # case 4 (case 5 is zero2 & zero1 & ~zero0: nothing)
     quad = ~zero2
     two = quad & (disc > err_disc)  # case 3
-    double = quad & ~two & ((np.abs(disc) <= err_disc) | (c2 > 0.0))  # case 2
-    # (c2 > 0 with delta < 0 cannot happen exactly: such a line crosses from nappe to nappe, so
-    # it passes the vertex; a negative delta there is rounding, and the vertex root is the answer.)
+    # Case 2: stage 1 passed on only delta >= -err_disc. (c2 > 0 with delta < 0 cannot happen
+    # exactly: such a line crosses from nappe to nappe, so it passes the vertex; a negative delta
+    # there is rounding, and the vertex root is the answer.)
+    double = quad & ~two
 
     grad_scale = 2.0 * k * math.sqrt(1.0 + k2)
 
