@@ -541,8 +541,7 @@ def _lean(cone: Cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, work) -> np.
         hit_lo &= m
         (np.greater if end is t_lo else np.less)(hi, end, out=m)
         hit_hi &= m
-    hit_lo &= two
-    hit_hi &= two
+    # (No mask by two: a miss's roots are NaN, so neither end of it is a hit.)
     two |= miss
     accept &= two
 
