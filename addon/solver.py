@@ -1021,7 +1021,8 @@ def _finish(cone: Cone, g: _Rows):
         e_j = e_lo + e_hi
 
         solid = ~np.isnan(c_lo) & (j_hi >= j_lo - e_j)
-        point = solid & ((double & neg2) | (j_hi - j_lo <= e_j))
+        # (A touch of the side or of the vertex has c_lo = c_hi: a J of one point at most.)
+        point = solid & (j_hi - j_lo <= e_j)
         on_surface = solid & ~point & (generator | cap_plane)
         crossing = solid & ~point & ~on_surface
 
