@@ -541,8 +541,7 @@ def _lean(cone: Cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, work) -> np.
         hit_lo &= m
         (np.greater if end is t_lo else np.less)(hi, end, out=m)
         hit_hi &= m
-    hit_lo &= two
-    hit_hi &= two
+    # (No mask by two: a miss's roots are NaN, so neither end of it is a hit.)
     two |= miss
     accept &= two
 
@@ -796,8 +795,9 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
                 + err1 * err1 + err0 * err2
                 + _SAFETY * 4.0 * _EPS * (c1 * c1 + abs_c0 * abs_c2))
     valid &= np.isfinite(err_disc)
-    # Case 1 (and case 5 needs c1, c0 tests: left to stage 2, it is rare).
-    busy = valid & ((disc >= -err_disc) | (abs_c2 <= err2))
+    # Case 1 (and case 5 needs c1, c0 tests: left to stage 2, it is rare). A c2 within its error
+    # always passes: err_disc holds |c0| err2, which bounds c0 c2 there, and c1^2 >= 0.
+    busy = valid & (disc >= -err_disc)
     if cone._sphere is not None:
         # Outside the bounding sphere of a finite cone, with a margin far above rounding.
         centre, radius = cone._sphere
@@ -852,9 +852,10 @@ def _finish(cone: Cone, g: _Rows):
     linear = zero2 & ~zero1  # case 4 (case 5 is zero2 & zero1 & ~zero0: nothing)
     quad = ~zero2
     two = quad & (disc > err_disc)  # case 3
-    double = quad & ~two & ((np.abs(disc) <= err_disc) | (c2 > 0.0))  # case 2
-    # (c2 > 0 with delta < 0 cannot happen exactly: such a line crosses from nappe to nappe, so
-    # it passes the vertex; a negative delta there is rounding, and the vertex root is the answer.)
+    # Case 2: stage 1 passed on only delta >= -err_disc. (c2 > 0 with delta < 0 cannot happen
+    # exactly: such a line crosses from nappe to nappe, so it passes the vertex; a negative delta
+    # there is rounding, and the vertex root is the answer.)
+    double = quad & ~two
 
     grad_scale = 2.0 * k * math.sqrt(1.0 + k2)
 
@@ -1020,7 +1021,8 @@ def _finish(cone: Cone, g: _Rows):
         e_j = e_lo + e_hi
 
         solid = ~np.isnan(c_lo) & (j_hi >= j_lo - e_j)
-        point = solid & ((double & neg2) | (j_hi - j_lo <= e_j))
+        # (A touch of the side or of the vertex has c_lo = c_hi: a J of one point at most.)
+        point = solid & (j_hi - j_lo <= e_j)
         on_surface = solid & ~point & (generator | cap_plane)
         crossing = solid & ~point & ~on_surface
 

@@ -478,6 +478,21 @@ def test_segment_ending_on_the_surface_hits_at_its_end(place):
     assert_hits(solve(place, (-1.5, 0, 1), (1, 0, 0), 0, 1, **OPEN), Kind.CROSSING, [1])
 
 
+@pytest.mark.parametrize("cone", [FINITE, OPEN])
+def test_a_hit_on_the_end_of_a_segment_is_put_on_it(place, cone):
+    # Segments from the axis to the surface: their root, computed a few ulps either side of the
+    # end, is reported at the end itself, so t never leaves [t_min, t_max].
+    for h in (0.5, 1.0, 1.7):
+        for phi in np.linspace(0.0, 2.0 * math.pi, 12, endpoint=False):
+            origin, direction = place.line((0, 0, h), (K * h * math.cos(phi),
+                                                       K * h * math.sin(phi), 0))
+            t_max = 1.0 / place.stretch
+            hits = intersect(place.cone(**cone), origin, direction, 0.0, t_max)
+            assert (hits.kind[0], hits.count[0]) == (Kind.CROSSING, 1)
+            assert 0.0 <= hits.t[0, 0] <= t_max
+            assert hits.t[0, 0] == pytest.approx(t_max, rel=1e-8)
+
+
 def test_segment_short_of_the_surface_misses(place):
     assert_hits(solve(place, (-1.5, 0, 1), (1, 0, 0), 0, 0.99, **FINITE), Kind.NONE, [])
 
@@ -517,6 +532,17 @@ def test_near_flat_cone():
     kind, count, t = solve(place, (-3, 0, h), (1, 0, 0), **cone)
     assert (kind, count) == (Kind.CROSSING, 2)
     assert t[0] == pytest.approx(3 - k * h, rel=1e-6)
+
+
+@pytest.mark.parametrize("z", [1e-8, 7.7e-10, 3e-10])
+def test_short_direction_close_to_the_vertex_keeps_its_roots(z):
+    # The lean tier works in the caller's units: with |D|^2 = 4e-300 and a chord ~1e-9 across,
+    # its delta = -c0 c2 is subnormal (~1e-316) with only a few digits left, so such a row is
+    # the exact tiers' (which normalise D).
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE)
+    hits = intersect(cone, (-3.3 * z, 0, z), (2e-150, 0, 0))
+    want = [z * (3.3 - K) / 2e-150, z * (3.3 + K) / 2e-150]
+    assert_hits((Kind(hits.kind[0]), int(hits.count[0]), hits.t[0]), Kind.CROSSING, want)
 
 
 # Known failure: absolute epsilons make lines parallel to a generator always miss.
@@ -613,6 +639,16 @@ def test_invalid_rows_do_not_disturb_their_neighbours():
     np.testing.assert_allclose(hits.t[-1], [2.5, 3.5])
     np.testing.assert_allclose(hits.t[8] * 1e-200, [2.5, 3.5])
     np.testing.assert_allclose(hits.t[9] * 1e200, [2.5, 3.5])
+
+
+def test_empty_scalar_ranges_are_invalid_for_every_line():
+    # A scalar range is checked once for the whole batch: [inf, inf] and [-inf, -inf] hold no
+    # real t, even for a line that crosses the cone well clear of every threshold.
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    for t_min, t_max in ((INF, INF), (-INF, -INF)):
+        hits = intersect(cone, [(-3, 0, 1), (0, 0, -1)], [(1, 0, 0), (0, 0, 1)], t_min, t_max)
+        np.testing.assert_array_equal(hits.kind, [Kind.INVALID, Kind.INVALID])
+        assert (hits.count == 0).all() and np.isnan(hits.t).all()
 
 
 def test_points_are_origins_plus_t_directions():
