@@ -189,11 +189,32 @@ def _capped(rings, edges, edge_faces):
     raise NotACone("a base is only partly filled")
 
 
+def _weld(v, edges, edge_faces):
+    """Vertices with identical coordinates as one vertex, and the edges they then share as one
+    edge using the faces of all of them.
+
+    Edge Split (the modifier or the operator), Rip and imports that give every face its own
+    vertices copy the coordinates bit for bit: the surface is the same cone, only its seams
+    are cut in the data (each side an edge of one face, which would read as an open base).
+    """
+    # + 0.0 turns -0.0 into 0.0: np.unique compares the rows' bytes.
+    unique, inverse = np.unique(v + 0.0, axis=0, return_inverse=True)
+    if len(unique) == len(v):
+        return v, edges, edge_faces
+    ends = np.sort(inverse.reshape(-1)[edges], axis=1)
+    if (ends[:, 0] == ends[:, 1]).any():
+        raise NotACone("zero-length edges")
+    welded, which = np.unique(ends, axis=0, return_inverse=True)
+    faces = np.bincount(which.reshape(-1), weights=edge_faces, minlength=len(welded))
+    return unique, welded, faces.astype(np.int64)
+
+
 def fit_cone(verts, edges, edge_faces):
     """Fit a cone to a mesh.
 
     verts (V, 3) local coordinates; edges (E, 2) vertex indices; edge_faces (E,) the number of
-    faces using each edge. Returns a ConeFit or raises NotACone(reason).
+    faces using each edge. Vertices at the same coordinates count as one (_weld). Returns a
+    ConeFit or raises NotACone(reason).
     """
     v = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
     if len(v) < 4:
@@ -205,6 +226,10 @@ def fit_cone(verts, edges, edge_faces):
     size = float(np.linalg.norm(np.ptp(v, axis=0)))
     if size == 0.0:
         raise NotACone("all vertices coincide")
+    v, edges, edge_faces = _weld(v, np.asarray(edges, dtype=np.int64).reshape(-1, 2),
+                                 np.asarray(edge_faces, dtype=np.int64).reshape(-1))
+    if len(v) < 4:
+        raise NotACone("fewer than 4 distinct vertices")
     tol = RELATIVE_TOLERANCE * (size + float(np.abs(v).max()))
     c = v.mean(axis=0)
     d = v - c
@@ -219,6 +244,6 @@ def fit_cone(verts, edges, edge_faces):
             first_error = first_error or exc
     else:
         raise first_error
-    capped = _capped(rings, np.asarray(edges).reshape(-1, 2), np.asarray(edge_faces))
+    capped = _capped(rings, edges, edge_faces)
     vertex, axis, angle, height, h_min, radius = _measure(v, rings, apex)
     return ConeFit(vertex, axis, angle, height, h_min, radius, len(rings[0]), capped)

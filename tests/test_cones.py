@@ -195,6 +195,44 @@ def test_cone_under_a_subdivision_modifier_is_not_a_cone_but_its_original_is():
     assert read_cone(obj).source == "MESH"
 
 
+def split_all_edges(obj):
+    """Edge › Edge Split on every edge: each face gets its own copies of its vertices."""
+    scenes.edit_mode(obj)
+    bpy.ops.mesh.edge_split(type="EDGE")
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+@pytest.mark.parametrize("fill", ["NGON", "TRIFAN", "NOTHING"])
+@pytest.mark.parametrize("radii", [(1.0, 0.0), (0.4, 1.0)], ids=["cone", "frustum"])
+def test_a_cone_with_split_edges_is_still_its_cone(fill, radii):
+    # Edge Split (the modifier, for flat shading, or the operator) copies vertices bit for bit:
+    # the same surface, but every ring read as "not a regular polygon" (each vertex twice).
+    whole = scenes.add_cone("Whole", radius1=radii[0], radius2=radii[1], fill=fill)
+    expected = read_cone(whole, depsgraph())
+    split = scenes.add_cone("Split", radius1=radii[0], radius2=radii[1], fill=fill)
+    split_all_edges(split)
+    modified = scenes.add_cone("Modified", radius1=radii[0], radius2=radii[1], fill=fill)
+    modified.modifiers.new("Edge Split", "EDGE_SPLIT").split_angle = 0.0
+    bpy.context.view_layer.update()
+    assert len(split.data.vertices) > len(whole.data.vertices)
+    for obj in (split, modified):
+        found = read_cone(obj, depsgraph())
+        assert (found.source, found.sides, found.summary) == ("MESH", 32, expected.summary)
+        np.testing.assert_allclose(found.cone.vertex, expected.cone.vertex, atol=1e-12)
+        np.testing.assert_allclose(found.cone.axis, expected.cone.axis, atol=1e-12)
+        assert found.cone.capped == (fill != "NOTHING")
+
+
+def test_a_cone_doubled_on_itself_is_not_a_cone():
+    # Duplicated in place (Shift+D, then cancelled): welded, every edge has four faces.
+    obj = scenes.add_cone()
+    scenes.edit_mode(obj)
+    bpy.ops.mesh.duplicate()
+    bpy.ops.object.mode_set(mode="OBJECT")
+    with pytest.raises(NotACone, match="non-manifold"):
+        read_cone(obj, depsgraph())
+
+
 def test_other_object_types_are_not_cones():
     light = scenes.link(bpy.data.objects.new("Point", bpy.data.lights.new("Point", "POINT")))
     with pytest.raises(NotACone, match="point light"):
