@@ -71,6 +71,26 @@ def clear(collection, keep=()) -> int:
     return len(going)
 
 
+def _renew(obj):
+    """An earlier marker made as a new one would be: what a user did to it (parent, constraints,
+    keyframes or drivers, delta transforms, hiding, instancing) would keep the refilled marker
+    off its new hit or out of sight. Replacing is removing and making again, done in place."""
+    if obj.parent is not None:
+        obj.parent = None
+    obj.constraints.clear()
+    obj.animation_data_clear()
+    obj.delta_location = (0.0, 0.0, 0.0)
+    obj.delta_rotation_euler = (0.0, 0.0, 0.0)
+    obj.delta_rotation_quaternion = (1.0, 0.0, 0.0, 0.0)
+    obj.delta_scale = (1.0, 1.0, 1.0)
+    obj.matrix_basis.identity()
+    obj.instance_type = "NONE"
+    obj.hide_viewport = obj.hide_render = obj.hide_select = False
+    # hide_set() is per view layer, and refused for an object outside it (excluded collection).
+    if bpy.context.view_layer.objects.get(obj.name) == obj and obj.hide_get():
+        obj.hide_set(False)
+
+
 def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", display_size=0.05,
                 reuse=()):
     """One empty per hit, named after its cone and source, carrying the hit's data.
@@ -96,9 +116,7 @@ def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", di
             obj = bpy.data.objects.new(name, None)
             collection.objects.link(obj)
         else:
-            if obj.parent is not None:
-                obj.parent = None
-            obj.matrix_basis.identity()
+            _renew(obj)
         obj.empty_display_type = display_type
         obj.empty_display_size = display_size
         obj.location = table.points[k]

@@ -343,6 +343,33 @@ def test_replacing_with_fewer_or_more_hits_leaves_exactly_the_new_markers(first,
     assert len({m.name for m in found}) == len(found)
 
 
+def test_replacing_puts_every_marker_on_its_hit_whatever_was_done_to_the_old_ones():
+    # Old markers are refilled in place: a constraint, keyframes, a delta transform, hiding or
+    # instancing a user gave one stayed, and kept the refilled marker off its hit or unseen.
+    cone = scenes.add_cone()
+    edges = lines_through(cone, n=60, seed=11, reach=1.0)
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect()
+    old = scenes.markers()
+    assert len(old) >= 6
+    old[0].constraints.new("COPY_LOCATION").target = cone
+    old[1].keyframe_insert("location", frame=1)
+    old[1].location.x += 5.0
+    old[1].keyframe_insert("location", frame=2)
+    old[2].delta_location = (1.0, 1.0, 1.0)
+    old[3].hide_set(True)
+    old[4].hide_viewport = True
+    old[5].instance_type, old[5].instance_collection = "COLLECTION", bpy.data.collections.new("X")
+    bpy.context.scene.frame_set(2)
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect(edge_mode="LINE")
+    bpy.context.scene.frame_set(1)
+    found = scenes.markers()
+    assert_same_points(marker_points(found), analytic(cone, edges, edge_mode="LINE")[0])
+    assert all(m.visible_get() and m.instance_type == "NONE" for m in found)
+    assert not any(m.constraints or m.animation_data for m in found)
+
+
 def test_a_cone_with_cone_settings_is_still_a_cone_and_never_taken_for_a_marker():
     # Before Blender 5.0 Object.cone_hits (the settings) and the marker tag share one custom
     # property name: once Mark as Cone wrote the settings, the cone read as a marker (skipped:
