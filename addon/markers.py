@@ -50,6 +50,27 @@ def ensure_collection(scene, name):
     return collection
 
 
+def _layer_paths(layer, collection, excluded=False, hidden=False):
+    """(excluded, hidden) for each place of collection in the layer collection tree."""
+    excluded = excluded or layer.exclude
+    hidden = hidden or layer.hide_viewport or layer.collection.hide_viewport
+    if layer.collection == collection:
+        yield excluded, hidden
+    for child in layer.children:
+        yield from _layer_paths(child, collection, excluded, hidden)
+
+
+def unseen_reason(collection, view_layer):
+    """Why objects of collection are not drawn in view_layer's viewports (it, or a collection
+    it is in, is excluded or hidden), or None when they are."""
+    places = list(_layer_paths(view_layer.layer_collection, collection))
+    if not places or any(not excluded and not hidden for excluded, hidden in places):
+        return None
+    if all(excluded for excluded, _ in places):
+        return "excluded from the view layer"
+    return "hidden in the viewport"
+
+
 def find_collection(name):
     collection = bpy.data.collections.get(stored_name(name))
     return None if collection is None or collection.library is not None else collection

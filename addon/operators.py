@@ -109,7 +109,11 @@ class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
                 markers.clear(collection, keep=made)
         text = (f"{_plural(len(table), 'hit')} from {_plural(table.lines, 'line')} on "
                 f"{_plural(len(cones), 'cone')}{_skipped_text(skipped, bad)}")
-        self.report({"WARNING"} if skipped or bad else {"INFO"}, text)
+        # Markers made where they cannot be seen look like a run that did nothing.
+        unseen = markers.unseen_reason(collection, context.view_layer) if len(table) else None
+        if unseen:
+            text += f"; the markers' collection {collection.name} is {unseen}"
+        self.report({"WARNING"} if skipped or bad or unseen else {"INFO"}, text)
         _record_global_undo(context)
         return {"FINISHED"}
 

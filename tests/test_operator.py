@@ -276,6 +276,28 @@ def test_partly_bad_input_warns_with_counts_and_does_the_rest(capfd):
     assert len(scenes.markers()) == 2
 
 
+@pytest.mark.parametrize(("hide", "reason"), [
+    ("exclude", "excluded from the view layer"), ("hide_viewport", "hidden in the viewport")])
+def test_markers_made_in_a_collection_out_of_sight_are_a_warning(hide, reason, capfd):
+    # The markers of an excluded or hidden collection are made but not drawn: the INFO report
+    # alone read like a run that found hits and made nothing.
+    cone = scenes.add_cone()
+    edges = scenes.add_edges("Edges", [(-3, 0, 0)], [(3, 0, 0)])
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect()
+    layer = bpy.context.view_layer.layer_collection.children["Cone Hits"]
+    setattr(layer, hide, True)
+    capfd.readouterr()
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert f"Warning: 2 hits from 1 line on 1 cone; the markers' collection Cone Hits is {reason}" \
+        in out
+    assert len(scenes.markers()) == 2
+    setattr(layer, hide, False)
+    bpy.ops.object.cone_intersect()
+    assert "Info: 2 hits from 1 line on 1 cone\n" in capfd.readouterr().out
+
+
 def assert_cancelled_without_change(match):
     before = (len(bpy.data.objects), len(bpy.data.collections))
     with pytest.raises(RuntimeError, match=match):
