@@ -33,6 +33,25 @@ def _plural(n, word):
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
+# How many of the selected meshes the no-cone error says why they are not cones.
+_NOT_CONES_SHOWN = 3
+
+
+def _not_cones(others, depsgraph):
+    """'name: not a cone (reason)' for the first selected meshes: a mesh the user meant as a
+    cone (bevelled, deformed, a cylinder) is taken for a line source without a word."""
+    meshes = [obj for obj in others if obj.type == "MESH"]
+    texts = []
+    for obj in meshes[:_NOT_CONES_SHOWN]:
+        try:
+            read_cone(obj, depsgraph)
+        except NotACone as exc:
+            texts.append(f"{obj.name_full}: not a cone ({exc})")
+    if len(meshes) > _NOT_CONES_SHOWN:
+        texts.append(f"{len(meshes) - _NOT_CONES_SHOWN} more meshes")
+    return texts
+
+
 def _record_global_undo(context):
     """In edit mode, make the undo step of the running operator restore objects too.
 
@@ -82,7 +101,8 @@ class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
         cones, bad, others = split_selection(selection_sources(context), depsgraph)
         if not cones:
             # Before read_lines(): in edit mode it writes the edit meshes to obj.data.
-            why = f" ({'; '.join(bad)})" if bad else ""
+            why = "; ".join(bad + _not_cones(others, depsgraph))
+            why = f" ({why})" if why else ""
             self.report({"ERROR"}, f"No usable cone among the selected objects{why}")
             return {"CANCELLED"}
         batches, skipped = read_lines(

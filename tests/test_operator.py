@@ -310,6 +310,22 @@ def test_no_cone_is_an_error_that_changes_nothing():
     assert_cancelled_without_change("No usable cone")
 
 
+def test_no_cone_error_says_why_the_selected_meshes_are_not_cones():
+    # A mesh meant as a cone that the fit refuses is silently a line source; the error said
+    # only "No usable cone", with no hint why the user's cone was not one.
+    bpy.ops.mesh.primitive_cylinder_add()
+    bpy.context.active_object.name = "Column"
+    bevelled = scenes.add_cone("Bevelled")
+    bevelled.modifiers.new("Bevel", "BEVEL")
+    scenes.select(bpy.data.objects["Column"], bevelled, scenes.add_empty("Pointer"))
+    assert_cancelled_without_change(
+        r"No usable cone among the selected objects \(.*Column: not a cone \(a cylinder")
+    assert_cancelled_without_change(r"Bevelled: not a cone \(")
+    many = [scenes.add_edges(f"Edges {i}", [(0, 0, 0)], [(1, 0, 0)]) for i in range(5)]
+    scenes.select(*many)
+    assert_cancelled_without_change(r"not a cone.*; 2 more meshes\)$")
+
+
 def test_only_unusable_cones_is_an_error_naming_them():
     scenes.select(scenes.add_spot(spot_size=math.pi), scenes.add_empty("Pointer"))
     assert_cancelled_without_change("No usable cone.*Spot: not an acute cone")
