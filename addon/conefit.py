@@ -102,13 +102,38 @@ def _check_ring(h, rho, phi, tol):
     return np.exp(1j * n * phi).mean()
 
 
+def _blurred_ring(h, rho, on_axis, tol):
+    """on_axis without the vertices of a ring narrower than tol.
+
+    Such a ring (the small end of a small frustum far from the origin, where 32-bit storage
+    makes tol larger than its radius) is within tol of the axis. Add › Mesh › Cone puts at most
+    one vertex on the axis at a height (the apex or a base centre): three or more at one
+    height are a ring, and one of them is a centre when they are one more than the other ring.
+    """
+    axis_rows = np.flatnonzero(on_axis)
+    if len(axis_rows) < 3:
+        return on_axis
+    groups = _clusters(h[axis_rows], tol)
+    counts = np.bincount(groups)
+    if counts.max() < 3:
+        return on_axis
+    others = int((~on_axis).sum())
+    on_axis = on_axis.copy()
+    for group in np.flatnonzero(counts >= 3):
+        rows = axis_rows[groups == group]
+        if len(rows) == others + 1:
+            rows = rows[rows != rows[np.argmin(rho[rows])]]
+        on_axis[rows] = False
+    return on_axis
+
+
 def _fit_axis(v, c, axis, tol):
     """The cone structure for one candidate axis: (rings, axis points) or NotACone."""
     d = v - c
     h = d @ axis
     radial = d - h[:, None] * axis
     rho = np.linalg.norm(radial, axis=1)
-    on_axis = rho <= tol
+    on_axis = _blurred_ring(h, rho, rho <= tol, tol)
     ring_rows = np.flatnonzero(~on_axis)
     if len(ring_rows) == 0:
         raise NotACone("all vertices lie on a line")
@@ -126,8 +151,11 @@ def _fit_axis(v, c, axis, tol):
         if len(rings[0]) != len(rings[1]):
             raise NotACone("the two rings have different vertex counts")
         n = len(rings[0])
-        mean_radius = rho[ring_rows].mean()
-        if abs(phases[0] - phases[1]) * mean_radius / n > tol:
+        # The twist is how far the small ring's vertices are turned from their places: its
+        # angle (phase / n) times the small radius. Times a larger radius, the angle noise of
+        # a small ring (its vertices' noise / its radius) read as a twist.
+        small_radius = min(rho[rows].mean() for rows in rings)
+        if abs(phases[0] - phases[1]) * small_radius / n > tol:
             raise NotACone("the two rings are twisted against each other")
         if abs(rho[rings[0]].mean() - rho[rings[1]].mean()) <= tol:
             raise NotACone("a cylinder (equal radii), not a cone")

@@ -123,6 +123,26 @@ def test_float32_noise_far_from_the_origin_is_still_a_cone():
     assert fit.sides == 64
 
 
+@pytest.mark.parametrize("fill", ["NGON", "TRIFAN", "NOTHING"])
+@pytest.mark.parametrize(("radii", "offset"), [
+    ((1e-4, 1e-4 / 3), (3.0, -7.0, 11.0)),  # a 0.1 mm frustum 13 m out
+    ((0.01, 0.003), (300.0, 0.0, 900.0)),  # 1 cm, about a kilometre out
+    ((1.0, 1e-5), (0.0, 0.0, 0.0)),  # radius 2 not quite 0: a frustum with a needle's end
+], ids=["0.1mm far", "1cm very far", "tiny radius2"])
+def test_a_small_ring_within_the_tolerance_of_the_axis_is_still_a_ring(radii, offset, fill):
+    # 32-bit storage far from the origin makes the tolerance larger than the small ring: its
+    # vertices read as "extra vertices on the axis" and the frustum as no cone at all.
+    r1, r2 = radii
+    verts, edges, faces = cone_mesh(32, r1, r2, 2 * r1, fill)
+    moved, rot = posed(verts, seed=4, offset=offset, scale=1.0)
+    fit = fit_cone(moved, edges, faces)
+    assert (fit.sides, fit.capped) == (32, fill != "NOTHING")
+    assert fit.angle == pytest.approx(math.atan2(r1 - r2, 2 * r1), rel=1e-3)
+    assert fit.radius == pytest.approx(r1, rel=1e-3)
+    assert fit.h_min > 0.0
+    np.testing.assert_allclose(fit.axis, -rot[:, 2], atol=1e-3)  # big ring 1 at -z
+
+
 def test_cylinder_is_not_a_cone():
     refuses("cylinder", *cone_mesh(16, 1.0, 1.0))
 
