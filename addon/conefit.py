@@ -258,6 +258,9 @@ def fit_cone(verts, edges, edge_faces):
                                  np.asarray(edge_faces, dtype=np.int64).reshape(-1))
     if len(v) < 4:
         raise NotACone("fewer than 4 distinct vertices")
+    # Said before the rings are looked for: a stray vertex read as "not on one or two rings".
+    if len(edges) and len(np.unique(edges)) < len(v):
+        raise NotACone("loose vertices")
     tol = RELATIVE_TOLERANCE * (size + float(np.abs(v).max()))
     c = v.mean(axis=0)
     d = v - c

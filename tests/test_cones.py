@@ -223,6 +223,17 @@ def test_a_cone_with_split_edges_is_still_its_cone(fill, radii):
         assert found.cone.capped == (fill != "NOTHING")
 
 
+def test_a_cone_with_a_loose_vertex_is_not_a_cone_and_says_so():
+    # Like loose edges, a loose vertex is no part of a cone; the reason read "vertices are not
+    # on one or two rings around an axis", which points nowhere near the stray vertex.
+    obj = scenes.add_cone()
+    obj.data.vertices.add(1)
+    obj.data.vertices[-1].co = (0.3, 0.2, 0.1)
+    obj.data.update()
+    with pytest.raises(NotACone, match="loose vertices"):
+        read_cone(obj, depsgraph())
+
+
 def test_a_cone_doubled_on_itself_is_not_a_cone():
     # Duplicated in place (Shift+D, then cancelled): welded, every edge has four faces.
     obj = scenes.add_cone()
