@@ -102,13 +102,38 @@ def _check_ring(h, rho, phi, tol):
     return np.exp(1j * n * phi).mean()
 
 
+def _blurred_ring(h, rho, on_axis, tol):
+    """on_axis without the vertices of a ring narrower than tol.
+
+    Such a ring (the small end of a small frustum far from the origin, where 32-bit storage
+    makes tol larger than its radius) is within tol of the axis. Add › Mesh › Cone puts at most
+    one vertex on the axis at a height (the apex or a base centre): three or more at one
+    height are a ring, and one of them is a centre when they are one more than the other ring.
+    """
+    axis_rows = np.flatnonzero(on_axis)
+    if len(axis_rows) < 3:
+        return on_axis
+    groups = _clusters(h[axis_rows], tol)
+    counts = np.bincount(groups)
+    if counts.max() < 3:
+        return on_axis
+    others = int((~on_axis).sum())
+    on_axis = on_axis.copy()
+    for group in np.flatnonzero(counts >= 3):
+        rows = axis_rows[groups == group]
+        if len(rows) == others + 1:
+            rows = rows[rows != rows[np.argmin(rho[rows])]]
+        on_axis[rows] = False
+    return on_axis
+
+
 def _fit_axis(v, c, axis, tol):
     """The cone structure for one candidate axis: (rings, axis points) or NotACone."""
     d = v - c
     h = d @ axis
     radial = d - h[:, None] * axis
     rho = np.linalg.norm(radial, axis=1)
-    on_axis = rho <= tol
+    on_axis = _blurred_ring(h, rho, rho <= tol, tol)
     ring_rows = np.flatnonzero(~on_axis)
     if len(ring_rows) == 0:
         raise NotACone("all vertices lie on a line")
@@ -126,8 +151,11 @@ def _fit_axis(v, c, axis, tol):
         if len(rings[0]) != len(rings[1]):
             raise NotACone("the two rings have different vertex counts")
         n = len(rings[0])
-        mean_radius = rho[ring_rows].mean()
-        if abs(phases[0] - phases[1]) * mean_radius / n > tol:
+        # The twist is how far the small ring's vertices are turned from their places: its
+        # angle (phase / n) times the small radius. Times a larger radius, the angle noise of
+        # a small ring (its vertices' noise / its radius) read as a twist.
+        small_radius = min(rho[rows].mean() for rows in rings)
+        if abs(phases[0] - phases[1]) * small_radius / n > tol:
             raise NotACone("the two rings are twisted against each other")
         if abs(rho[rings[0]].mean() - rho[rings[1]].mean()) <= tol:
             raise NotACone("a cylinder (equal radii), not a cone")
@@ -189,11 +217,32 @@ def _capped(rings, edges, edge_faces):
     raise NotACone("a base is only partly filled")
 
 
+def _weld(v, edges, edge_faces):
+    """Vertices with identical coordinates as one vertex, and the edges they then share as one
+    edge using the faces of all of them.
+
+    Edge Split (the modifier or the operator), Rip and imports that give every face its own
+    vertices copy the coordinates bit for bit: the surface is the same cone, only its seams
+    are cut in the data (each side an edge of one face, which would read as an open base).
+    """
+    # + 0.0 turns -0.0 into 0.0: np.unique compares the rows' bytes.
+    unique, inverse = np.unique(v + 0.0, axis=0, return_inverse=True)
+    if len(unique) == len(v):
+        return v, edges, edge_faces
+    ends = np.sort(inverse.reshape(-1)[edges], axis=1)
+    if (ends[:, 0] == ends[:, 1]).any():
+        raise NotACone("zero-length edges")
+    welded, which = np.unique(ends, axis=0, return_inverse=True)
+    faces = np.bincount(which.reshape(-1), weights=edge_faces, minlength=len(welded))
+    return unique, welded, faces.astype(np.int64)
+
+
 def fit_cone(verts, edges, edge_faces):
     """Fit a cone to a mesh.
 
     verts (V, 3) local coordinates; edges (E, 2) vertex indices; edge_faces (E,) the number of
-    faces using each edge. Returns a ConeFit or raises NotACone(reason).
+    faces using each edge. Vertices at the same coordinates count as one (_weld). Returns a
+    ConeFit or raises NotACone(reason).
     """
     v = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
     if len(v) < 4:
@@ -205,6 +254,13 @@ def fit_cone(verts, edges, edge_faces):
     size = float(np.linalg.norm(np.ptp(v, axis=0)))
     if size == 0.0:
         raise NotACone("all vertices coincide")
+    v, edges, edge_faces = _weld(v, np.asarray(edges, dtype=np.int64).reshape(-1, 2),
+                                 np.asarray(edge_faces, dtype=np.int64).reshape(-1))
+    if len(v) < 4:
+        raise NotACone("fewer than 4 distinct vertices")
+    # Said before the rings are looked for: a stray vertex read as "not on one or two rings".
+    if len(edges) and len(np.unique(edges)) < len(v):
+        raise NotACone("loose vertices")
     tol = RELATIVE_TOLERANCE * (size + float(np.abs(v).max()))
     c = v.mean(axis=0)
     d = v - c
@@ -219,6 +275,6 @@ def fit_cone(verts, edges, edge_faces):
             first_error = first_error or exc
     else:
         raise first_error
-    capped = _capped(rings, np.asarray(edges).reshape(-1, 2), np.asarray(edge_faces))
+    capped = _capped(rings, edges, edge_faces)
     vertex, axis, angle, height, h_min, radius = _measure(v, rings, apex)
     return ConeFit(vertex, axis, angle, height, h_min, radius, len(rings[0]), capped)

@@ -50,6 +50,27 @@ def ensure_collection(scene, name):
     return collection
 
 
+def _layer_paths(layer, collection, excluded=False, hidden=False):
+    """(excluded, hidden) for each place of collection in the layer collection tree."""
+    excluded = excluded or layer.exclude
+    hidden = hidden or layer.hide_viewport or layer.collection.hide_viewport
+    if layer.collection == collection:
+        yield excluded, hidden
+    for child in layer.children:
+        yield from _layer_paths(child, collection, excluded, hidden)
+
+
+def unseen_reason(collection, view_layer):
+    """Why objects of collection are not drawn in view_layer's viewports (it, or a collection
+    it is in, is excluded or hidden), or None when they are."""
+    places = list(_layer_paths(view_layer.layer_collection, collection))
+    if not places or any(not excluded and not hidden for excluded, hidden in places):
+        return None
+    if all(excluded for excluded, _ in places):
+        return "excluded from the view layer"
+    return "hidden in the viewport"
+
+
 def find_collection(name):
     collection = bpy.data.collections.get(stored_name(name))
     return None if collection is None or collection.library is not None else collection
@@ -69,6 +90,26 @@ def clear(collection, keep=()) -> int:
     bpy.data.batch_remove(going)
     bpy.data.batch_remove([mesh for mesh in meshes if mesh.users == 0])
     return len(going)
+
+
+def _renew(obj):
+    """An earlier marker made as a new one would be: what a user did to it (parent, constraints,
+    keyframes or drivers, delta transforms, hiding, instancing) would keep the refilled marker
+    off its new hit or out of sight. Replacing is removing and making again, done in place."""
+    if obj.parent is not None:
+        obj.parent = None
+    obj.constraints.clear()
+    obj.animation_data_clear()
+    obj.delta_location = (0.0, 0.0, 0.0)
+    obj.delta_rotation_euler = (0.0, 0.0, 0.0)
+    obj.delta_rotation_quaternion = (1.0, 0.0, 0.0, 0.0)
+    obj.delta_scale = (1.0, 1.0, 1.0)
+    obj.matrix_basis.identity()
+    obj.instance_type = "NONE"
+    obj.hide_viewport = obj.hide_render = obj.hide_select = False
+    # hide_set() is per view layer, and refused for an object outside it (excluded collection).
+    if bpy.context.view_layer.objects.get(obj.name) == obj and obj.hide_get():
+        obj.hide_set(False)
 
 
 def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", display_size=0.05,
@@ -96,9 +137,7 @@ def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", di
             obj = bpy.data.objects.new(name, None)
             collection.objects.link(obj)
         else:
-            if obj.parent is not None:
-                obj.parent = None
-            obj.matrix_basis.identity()
+            _renew(obj)
         obj.empty_display_type = display_type
         obj.empty_display_size = display_size
         obj.location = table.points[k]

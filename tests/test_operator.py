@@ -276,6 +276,28 @@ def test_partly_bad_input_warns_with_counts_and_does_the_rest(capfd):
     assert len(scenes.markers()) == 2
 
 
+@pytest.mark.parametrize(("hide", "reason"), [
+    ("exclude", "excluded from the view layer"), ("hide_viewport", "hidden in the viewport")])
+def test_markers_made_in_a_collection_out_of_sight_are_a_warning(hide, reason, capfd):
+    # The markers of an excluded or hidden collection are made but not drawn: the INFO report
+    # alone read like a run that found hits and made nothing.
+    cone = scenes.add_cone()
+    edges = scenes.add_edges("Edges", [(-3, 0, 0)], [(3, 0, 0)])
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect()
+    layer = bpy.context.view_layer.layer_collection.children["Cone Hits"]
+    setattr(layer, hide, True)
+    capfd.readouterr()
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert f"Warning: 2 hits from 1 line on 1 cone; the markers' collection Cone Hits is {reason}" \
+        in out
+    assert len(scenes.markers()) == 2
+    setattr(layer, hide, False)
+    bpy.ops.object.cone_intersect()
+    assert "Info: 2 hits from 1 line on 1 cone\n" in capfd.readouterr().out
+
+
 def assert_cancelled_without_change(match):
     before = (len(bpy.data.objects), len(bpy.data.collections))
     with pytest.raises(RuntimeError, match=match):
@@ -286,6 +308,22 @@ def assert_cancelled_without_change(match):
 def test_no_cone_is_an_error_that_changes_nothing():
     scenes.select(scenes.add_edges("Edges", [(0, 0, 0)], [(1, 0, 0)]))
     assert_cancelled_without_change("No usable cone")
+
+
+def test_no_cone_error_says_why_the_selected_meshes_are_not_cones():
+    # A mesh meant as a cone that the fit refuses is silently a line source; the error said
+    # only "No usable cone", with no hint why the user's cone was not one.
+    bpy.ops.mesh.primitive_cylinder_add()
+    bpy.context.active_object.name = "Column"
+    bevelled = scenes.add_cone("Bevelled")
+    bevelled.modifiers.new("Bevel", "BEVEL")
+    scenes.select(bpy.data.objects["Column"], bevelled, scenes.add_empty("Pointer"))
+    assert_cancelled_without_change(
+        r"No usable cone among the selected objects \(.*Column: not a cone \(a cylinder")
+    assert_cancelled_without_change(r"Bevelled: not a cone \(")
+    many = [scenes.add_edges(f"Edges {i}", [(0, 0, 0)], [(1, 0, 0)]) for i in range(5)]
+    scenes.select(*many)
+    assert_cancelled_without_change(r"not a cone.*; 2 more meshes\)$")
 
 
 def test_only_unusable_cones_is_an_error_naming_them():
@@ -341,6 +379,33 @@ def test_replacing_with_fewer_or_more_hits_leaves_exactly_the_new_markers(first,
     assert {m.empty_display_type for m in found} == {"SPHERE"}
     assert all(np.allclose(m.matrix_world.to_3x3(), np.eye(3)) for m in found)
     assert len({m.name for m in found}) == len(found)
+
+
+def test_replacing_puts_every_marker_on_its_hit_whatever_was_done_to_the_old_ones():
+    # Old markers are refilled in place: a constraint, keyframes, a delta transform, hiding or
+    # instancing a user gave one stayed, and kept the refilled marker off its hit or unseen.
+    cone = scenes.add_cone()
+    edges = lines_through(cone, n=60, seed=11, reach=1.0)
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect()
+    old = scenes.markers()
+    assert len(old) >= 6
+    old[0].constraints.new("COPY_LOCATION").target = cone
+    old[1].keyframe_insert("location", frame=1)
+    old[1].location.x += 5.0
+    old[1].keyframe_insert("location", frame=2)
+    old[2].delta_location = (1.0, 1.0, 1.0)
+    old[3].hide_set(True)
+    old[4].hide_viewport = True
+    old[5].instance_type, old[5].instance_collection = "COLLECTION", bpy.data.collections.new("X")
+    bpy.context.scene.frame_set(2)
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect(edge_mode="LINE")
+    bpy.context.scene.frame_set(1)
+    found = scenes.markers()
+    assert_same_points(marker_points(found), analytic(cone, edges, edge_mode="LINE")[0])
+    assert all(m.visible_get() and m.instance_type == "NONE" for m in found)
+    assert not any(m.constraints or m.animation_data for m in found)
 
 
 def test_a_cone_with_cone_settings_is_still_a_cone_and_never_taken_for_a_marker():
