@@ -92,23 +92,35 @@ def clear(collection, keep=()) -> int:
     return len(going)
 
 
-def _renew(obj):
+# A new empty's values of what _renew resets.
+_AT_REST = (("delta_location", (0.0, 0.0, 0.0)), ("delta_rotation_euler", (0.0, 0.0, 0.0)),
+            ("delta_rotation_quaternion", (1.0, 0.0, 0.0, 0.0)), ("delta_scale", (1.0, 1.0, 1.0)))
+
+
+def _renew(obj, in_view_layer):
     """An earlier marker made as a new one would be: what a user did to it (parent, constraints,
     keyframes or drivers, delta transforms, hiding, instancing) would keep the refilled marker
-    off its new hit or out of sight. Replacing is removing and making again, done in place."""
+    off its new hit or out of sight. Replacing is removing and making again, done in place.
+
+    Only what differs is written: a hiding flag written makes Blender resync the view layer at
+    its next lookup, which made re-running over 10,000 markers take 18 s instead of 1 s."""
     if obj.parent is not None:
         obj.parent = None
-    obj.constraints.clear()
-    obj.animation_data_clear()
-    obj.delta_location = (0.0, 0.0, 0.0)
-    obj.delta_rotation_euler = (0.0, 0.0, 0.0)
-    obj.delta_rotation_quaternion = (1.0, 0.0, 0.0, 0.0)
-    obj.delta_scale = (1.0, 1.0, 1.0)
+    if len(obj.constraints):
+        obj.constraints.clear()
+    if obj.animation_data is not None:
+        obj.animation_data_clear()
+    for name, value in _AT_REST:
+        if tuple(getattr(obj, name)) != value:
+            setattr(obj, name, value)
     obj.matrix_basis.identity()
-    obj.instance_type = "NONE"
-    obj.hide_viewport = obj.hide_render = obj.hide_select = False
-    # hide_set() is per view layer, and refused for an object outside it (excluded collection).
-    if bpy.context.view_layer.objects.get(obj.name) == obj and obj.hide_get():
+    if obj.instance_type != "NONE":
+        obj.instance_type = "NONE"
+    for flag in ("hide_viewport", "hide_render", "hide_select"):
+        if getattr(obj, flag):
+            setattr(obj, flag, False)
+    # hide_get() is per view layer, and refused for an object outside it (excluded collection).
+    if in_view_layer and obj.hide_get():
         obj.hide_set(False)
 
 
@@ -127,6 +139,7 @@ def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", di
     by_name = {obj.name: obj for obj in reuse}
     wanted = set(names)
     spare = [obj for obj in reuse if obj.name not in wanted]
+    layer = {obj.as_pointer() for obj in bpy.context.view_layer.objects} if reuse else set()
     made = []
     for k, name in enumerate(names):
         obj = by_name.get(name)
@@ -137,7 +150,7 @@ def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", di
             obj = bpy.data.objects.new(name, None)
             collection.objects.link(obj)
         else:
-            _renew(obj)
+            _renew(obj, obj.as_pointer() in layer)
         obj.empty_display_type = display_type
         obj.empty_display_size = display_size
         obj.location = table.points[k]
