@@ -526,33 +526,12 @@ def test_sample_scenes_pass():
     assert "4 passed" in result.stdout
 
 
-def test_sigterm_keeps_the_finished_rows_and_reports_the_rest_as_not_checked(cli, files,
-                                                                           tmp_path):
-    """A scheduler cancelling the job (SIGTERM) still gets a complete report."""
-    folder, _ = files
-    many = tmp_path / "many"
-    many.mkdir()
-    for i in range(40):
-        shutil.copy(folder / "good.blend", many / f"s{i:02d}.blend")
-    proc = subprocess.Popen([*cli.check, str(many), "--jobs", "1", "--json",
-                             str(tmp_path / "r.json")], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, text=True)
-    for line in proc.stdout:
-        if line.startswith(str(many)):  # the first finished row
-            proc.send_signal(signal.SIGTERM)
-            break
-    proc.stdout.read()
-    assert proc.wait(timeout=TIMEOUT) == 2
-    rows = _report(tmp_path / "r.json")["files"]
-    assert len(rows) == 40
-    statuses = [row["status"] for row in rows]
-    assert statuses[0] == "pass" and statuses[-1] == "error"
-    assert rows[-1]["error"] == "not checked: the run was interrupted"
-
-
-def test_ctrl_c_stops_the_run_and_reports_the_rest_as_not_checked(cli, files, tmp_path):
-    """Ctrl+C in a terminal sends SIGINT to the whole process group, the checker processes
-    too; a Blender binary's own handler would only print a notice and go on."""
+# A scheduler cancelling the job sends SIGTERM to the checker; Ctrl+C in a terminal sends
+# SIGINT to the whole process group, the checker processes too (a Blender binary's own SIGINT
+# handler would only print a notice and go on).
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "ctrl_c"])
+def test_a_stopped_run_keeps_the_finished_rows_and_reports_the_rest_as_not_checked(
+        cli, files, tmp_path, sig):
     folder, _ = files
     many = tmp_path / "many"
     many.mkdir()
@@ -563,13 +542,17 @@ def test_ctrl_c_stops_the_run_and_reports_the_rest_as_not_checked(cli, files, tm
                             stderr=subprocess.DEVNULL, text=True, start_new_session=True)
     for line in proc.stdout:
         if line.startswith(str(many)):  # the first finished row
-            os.killpg(proc.pid, signal.SIGINT)
+            if sig == signal.SIGINT:
+                os.killpg(proc.pid, sig)
+            else:
+                proc.send_signal(sig)
             break
     proc.stdout.read()
     assert proc.wait(timeout=TIMEOUT) == 2
     rows = _report(tmp_path / "r.json")["files"]
     assert len(rows) == 40
-    assert rows[0]["status"] == "pass"
+    statuses = [row["status"] for row in rows]
+    assert statuses[0] == "pass" and statuses[-1] == "error"
     assert rows[-1]["error"] == "not checked: the run was interrupted"
 
 
