@@ -650,7 +650,8 @@ def _merge(args) -> int:
     problem = _report_path_problem(args)
     if problem:
         return _refuse(problem)
-    rows, first, disputed, taken, unreadable = [], {}, set(), set(), set()
+    # Rows about reports (unreadable ones, refused or unfinished runs) apart from the files'.
+    rows, about, first, disputed, taken = [], [], {}, set(), set()
     for path in args.reports:
         if _identity(path) in taken:
             continue  # one report given twice (by a glob and by name) is read once
@@ -658,15 +659,17 @@ def _merge(args) -> int:
         try:
             read = report.read_json(path)
         except (OSError, ValueError) as exc:
-            rows.append(report.error_row(path, f"not a readable check report: {exc}"))
-            unreadable.add(id(rows[-1]))
+            about.append(report.error_row(path, f"not a readable check report: {exc}"))
             continue
         for row in read:
             # A file in several reports (overlapping shards, `merge reports/*.json` that takes
             # the last merge's all.json too) is one file of the run, as in one run over them
             # all; reports that disagree about it leave no way to tell which is right. Each
             # refused or unfinished run stays an error of its own.
-            seen = first.get(row["path"]) if row["path"] not in RUN_ROWS else None
+            if row["path"] in RUN_ROWS:
+                about.append(row)
+                continue
+            seen = first.get(row["path"])
             if seen is None:
                 first[row["path"]] = (len(rows), path)
                 rows.append(row)
@@ -675,10 +678,10 @@ def _merge(args) -> int:
                 rows[seen[0]] = report.error_row(
                     row["path"], f"the reports disagree about this file: {seen[1]}, {path}")
     # One run lists its files sorted; shards interleave that list (and a glob takes part-10
-    # before part-2), so the files' rows are put back in that order, and the rows about reports
-    # (unreadable ones, refused or unfinished runs) follow in the order given.
-    about_reports = {id(row) for row in rows if row["path"] in RUN_ROWS} | unreadable
-    rows.sort(key=lambda row: (True, "") if id(row) in about_reports else (False, row["path"]))
+    # before part-2), so the files' rows are put back in that order, those about reports after
+    # them in the order given.
+    rows.sort(key=lambda row: row["path"])
+    rows += about
     table = report.Table([row["path"] for row in rows], sys.stdout)
     for row in rows:
         table.row(row)
