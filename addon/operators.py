@@ -10,6 +10,7 @@ _record_global_undo() for how one Ctrl+Z still restores them.
 """
 
 import math
+from collections import Counter
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
@@ -50,6 +51,18 @@ def _not_cones(others, depsgraph):
     if len(meshes) > _NOT_CONES_SHOWN:
         texts.append(f"{len(meshes) - _NOT_CONES_SHOWN} more meshes")
     return texts
+
+
+# Blender's UI names for the object types whose RNA name reads otherwise.
+_TYPE_NAMES = {"FONT": "text", "META": "metaball", "GPENCIL": "grease pencil",
+               "GREASEPENCIL": "grease pencil"}
+
+
+def _not_lines(others):
+    """Skip counts of the other objects that read_lines() takes no lines from (neither meshes
+    nor empties): a curve or a text meant as lines was dropped without a word."""
+    return Counter(f"{_TYPE_NAMES.get(obj.type, obj.type.lower())} objects (not meshes or empties)"
+                   for obj in others if obj.type not in {"MESH", "EMPTY"})
 
 
 def _record_global_undo(context):
@@ -109,6 +122,7 @@ class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
             others, depsgraph, edge_mode=self.edge_mode, empty_mode=self.empty_mode,
             empty_axis=self.empty_axis, evaluated=self.evaluated,
         )
+        skipped = Counter(skipped) + _not_lines(others)
         if not batches:
             self.report({"ERROR"}, "No line among the selected objects (select meshes with "
                         f"edges, or empties){_skipped_text(skipped, bad)}")

@@ -494,3 +494,22 @@ def test_mark_as_cone_is_unavailable_for_a_library_linked_object(tmp_path):
     local = scenes.add_cone()
     scenes.select(local)
     assert bpy.ops.object.cone_hits_mark.poll()
+
+
+def test_selected_objects_that_are_neither_cones_nor_lines_are_counted(capfd):
+    # A curve or a text meant as lines was dropped without a word, beside good lines and alone.
+    cone = scenes.add_cone()
+    edges = scenes.add_edges("Edges", [(-3, 0, 0)], [(3, 0, 0)])
+    bpy.ops.curve.primitive_bezier_curve_add()
+    curve = bpy.context.active_object
+    bpy.ops.object.text_add()
+    text = bpy.context.active_object
+    scenes.select(cone, edges, curve, text)
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    assert ("Warning: 2 hits from 1 line on 1 cone; skipped 1 curve objects (not meshes or "
+            "empties), 1 text objects (not meshes or empties)") in capfd.readouterr().out
+    scenes.select(cone, curve)
+    assert_cancelled_without_change(
+        r"No line among the selected objects \(.*\); skipped 1 curve objects \(not meshes or "
+        r"empties\)$")
+
