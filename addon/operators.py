@@ -124,8 +124,11 @@ class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
         )
         skipped = Counter(skipped) + _not_lines(others)
         if not batches:
-            self.report({"ERROR"}, "No line among the selected objects (select meshes with "
-                        f"edges, or empties){_skipped_text(skipped, bad)}")
+            # In edit mode only the selected edges of the edited meshes are lines.
+            hint = ("select edges of the meshes in Edit Mode" if context.mode == "EDIT_MESH"
+                    else "select meshes with edges")
+            self.report({"ERROR"}, f"No line among the selected objects ({hint}, or empties)"
+                        f"{_skipped_text(skipped, bad)}")
             return {"CANCELLED"}
         table = merge(solve(cones, batches), self.merge_distance)
         collection = markers.ensure_collection(context.scene, markers.collection_name(

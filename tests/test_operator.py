@@ -513,3 +513,13 @@ def test_selected_objects_that_are_neither_cones_nor_lines_are_counted(capfd):
         r"No line among the selected objects \(.*\); skipped 1 curve objects \(not meshes or "
         r"empties\)$")
 
+
+def test_no_line_in_edit_mode_says_to_select_edges():
+    # In edit mode only the selected edges are lines: "select meshes with edges" for a mesh
+    # full of edges, none selected, said nothing useful.
+    cone = scenes.add_cone()
+    rails = scenes.add_edges("Rails", [(-2, 0, 0)], [(2, 0, 0)])
+    scenes.edit_mode(cone, rails, select_edges={cone: [], rails: []})
+    assert_cancelled_without_change(r"No line among the selected objects \(select edges")
+    assert bpy.context.mode == "EDIT_MESH"
+    bpy.ops.object.mode_set(mode="OBJECT")
