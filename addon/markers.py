@@ -33,9 +33,35 @@ def stored_name(name):
     The limit is read from ID.name's RNA buffer size (NUL included), which creates nothing and
     follows the Blender: 63 bytes up to 4.5, 255 from 5.0 (measured on 3.4, 4.2, 4.5 and 5.0).
     """
-    limit = bpy.types.ID.bl_rna.properties["name"].length_max - 1
+    return _cut(name, _name_limit())
+
+
+def _name_limit():
+    return bpy.types.ID.bl_rna.properties["name"].length_max - 1
+
+
+def _cut(name, size):
+    """name cut to size bytes of UTF-8 at a character boundary."""
     # Cut bytes of the valid UTF-8 of a str: "ignore" drops only a split last character.
-    return name.encode("utf-8")[:limit].decode("utf-8", errors="ignore")
+    return name.encode("utf-8")[:size].decode("utf-8", errors="ignore")
+
+
+def _marker_name(cone, source, k, limit):
+    """"Hit CONE x SOURCE k" within Blender's name limit, the longer of the two names cut.
+
+    Blender would cut the end: the index k first, and the names that then coincide take .001
+    suffixes, so no re-run would find its markers by name again (each renamed all of them)."""
+    name = f"Hit {cone} x {source} {k}"
+    over = len(name.encode("utf-8")) - limit
+    if over <= 0:
+        return name
+    sizes = [len(cone.encode("utf-8")), len(source.encode("utf-8"))]
+    room = sum(sizes) - over
+    # The shorter keeps all of itself up to half the room; the longer gets the rest.
+    short = min(sizes[0], sizes[1], room // 2)
+    cone_size, source_size = (short, room - short) if sizes[0] <= sizes[1] else (room - short,
+                                                                                  short)
+    return f"Hit {_cut(cone, cone_size)} x {_cut(source, source_size)} {k}"
 
 
 def ensure_collection(scene, name):
@@ -134,7 +160,8 @@ def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", di
     """
     cone_names = [c.obj_name for c in cones]
     source_names = [b.obj_name for b in batches]
-    names = [f"Hit {cone_names[c]} x {source_names[b]} {k}"
+    limit = _name_limit()
+    names = [_marker_name(cone_names[c], source_names[b], k, limit)
              for k, (c, b) in enumerate(zip(table.cone, table.batch, strict=True))]
     by_name = {obj.name: obj for obj in reuse}
     wanted = set(names)

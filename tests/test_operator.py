@@ -523,3 +523,23 @@ def test_no_line_in_edit_mode_says_to_select_edges():
     assert_cancelled_without_change(r"No line among the selected objects \(select edges")
     assert bpy.context.mode == "EDIT_MESH"
     bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_marker_names_over_blenders_limit_keep_their_index_and_are_refilled_by_name():
+    # "Hit CONE x SOURCE N" over the ID name limit was cut by Blender: the index went, the cut
+    # names took .001 suffixes, and no re-run found its markers by name again (each renamed
+    # every marker, several times slower).
+    limit = bpy.types.ID.bl_rna.properties["name"].length_max - 1
+    cone = scenes.add_cone("Cone of the big stage, left side, " + "é" * limit)
+    edges = lines_through(cone, n=40, seed=5)
+    edges.name = "Laser beams of the big stage, left side, " + "ß" * limit
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect()
+    found = {m.name: m.as_pointer() for m in scenes.markers()}
+    assert len(found) == len(analytic(cone, edges)[0])
+    for m in scenes.markers():
+        assert len(m.name.encode()) <= limit and m.name.startswith("Hit Cone of the big stage")
+        assert " x Laser beams" in m.name
+    assert sorted(int(name.rsplit(" ", 1)[1]) for name in found) == list(range(len(found)))
+    bpy.ops.object.cone_intersect()
+    assert {m.name: m.as_pointer() for m in scenes.markers()} == found
