@@ -20,7 +20,7 @@ from .lines import is_marker, is_placeholder, vertices_and_edges
 from .solver import Cone
 
 __all__ = ("BadCone", "NotACone", "SceneCone", "mesh_arrays", "read_cone", "selection_sources",
-           "split_selection")
+           "split_selection", "type_name")
 
 # A spot this close to a half-space (spot_size 180°) has no acute cone.
 FLAT_SPOT = 1e-6
@@ -158,6 +158,18 @@ def _marked_cone(settings):
     return cone, None, radius, _describe("marked cone", cone)
 
 
+# Blender's UI names for the object types whose RNA name reads otherwise.
+_TYPE_NAMES = {"FONT": "text", "META": "metaball", "GPENCIL": "grease pencil",
+               "GREASEPENCIL": "grease pencil"}
+
+
+def type_name(obj):
+    """What the object is, as the UI names it: "curve", "text", "point light"."""
+    if obj.type == "LIGHT":
+        return f"{obj.data.type.lower()} light"
+    return _TYPE_NAMES.get(obj.type, obj.type.lower())
+
+
 def read_cone(obj, depsgraph=None) -> SceneCone:
     """The cone an object stands for, or NotACone(reason)."""
     settings = getattr(obj, "cone_hits", None)
@@ -170,7 +182,7 @@ def read_cone(obj, depsgraph=None) -> SceneCone:
     elif obj.type == "EMPTY" and obj.empty_display_type == "CONE":
         source, (cone, sides, radius, summary) = "EMPTY", _empty_cone(obj)
     else:
-        kind = f"{obj.data.type.lower()} light" if obj.type == "LIGHT" else obj.type.lower()
+        kind = type_name(obj)
         raise NotACone(f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}")
     return SceneCone(obj.name_full, source, cone, _matrix(obj), sides, radius, summary, obj)
 

@@ -16,7 +16,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from . import markers
-from .cones import NotACone, read_cone, selection_sources, split_selection
+from .cones import NotACone, read_cone, selection_sources, split_selection, type_name
 from .lines import read_lines
 from .properties import DEFAULT_COLLECTION, EMPTY_DISPLAY_TYPES, SharedOptions
 from .solve import merge, solve
@@ -53,16 +53,11 @@ def _not_cones(others, depsgraph):
     return texts
 
 
-# Blender's UI names for the object types whose RNA name reads otherwise.
-_TYPE_NAMES = {"FONT": "text", "META": "metaball", "GPENCIL": "grease pencil",
-               "GREASEPENCIL": "grease pencil"}
-
-
 def _not_lines(others):
     """Skip counts of the other objects that read_lines() takes no lines from (neither meshes
     nor empties): a curve or a text meant as lines was dropped without a word."""
-    return Counter(f"{_TYPE_NAMES.get(obj.type, obj.type.lower())} objects (not meshes or empties)"
-                   for obj in others if obj.type not in {"MESH", "EMPTY"})
+    return Counter(f"{type_name(obj)} objects (not meshes or empties)" for obj in others
+                   if obj.type not in {"MESH", "EMPTY"})
 
 
 def _record_global_undo(context):

@@ -250,6 +250,13 @@ def test_other_object_types_are_not_cones():
         read_cone(light, depsgraph())
     with pytest.raises(NotACone, match="an empty"):
         read_cone(scenes.add_empty(), depsgraph())
+    # Named as Blender's UI names them, not by their RNA type ("a font", "a meta").
+    text = scenes.link(bpy.data.objects.new("Text", bpy.data.curves.new("Text", "FONT")))
+    with pytest.raises(NotACone, match=r"^a text$"):
+        read_cone(text, depsgraph())
+    ball = scenes.link(bpy.data.objects.new("Ball", bpy.data.metaballs.new("Ball")))
+    with pytest.raises(NotACone, match=r"^a metaball$"):
+        read_cone(ball, depsgraph())
 
 
 def test_placeholders_of_a_missing_library_are_neither_cones_nor_lines(tmp_path):
