@@ -80,7 +80,7 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
-from .solve import solve, to_local
+from .solve import solve, stack_lines, to_local
 from .solver import Cone, Kind, intersect
 
 __all__ = [
@@ -513,19 +513,15 @@ def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256
     if not batches:
         return []
     # All sources' lines stacked, each cone cast and compared once (see compare_sources).
-    sizes = [len(b) for b in batches]
-    world_origins = np.vstack([b.origins for b in batches])
-    world_directions = np.vstack([b.directions for b in batches])
-    t_min = np.concatenate([b.t_min for b in batches])
-    t_max = np.concatenate([b.t_max for b in batches])
-    index = np.concatenate([b.index for b in batches])
+    lines = stack_lines(batches)
+    t_min, t_max, index = lines.t_min, lines.t_max, lines.index
     # A hit names its line by (batch, edge index): one integer key per line finds its row.
     span = int(index.max()) + 2
-    line_key = np.repeat(np.arange(len(batches)), sizes) * span + index + 1
+    line_key = lines.batch * span + index + 1
     sources = [(b.obj_name, len(b)) for b in batches]
     results = []
     for ci, sc in enumerate(cones):
-        origins, directions = to_local(sc.matrix_world, world_origins, world_directions)
+        origins, directions = to_local(sc.matrix_world, lines.origins, lines.directions)
         if sc.source == "MESH":
             caster = Caster.from_object(sc.obj, depsgraph)
             sides = sc.sides

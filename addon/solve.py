@@ -58,9 +58,8 @@ _PACK = 1 << 16
 
 
 @dataclass
-class _Pack:
-    """The lines of consecutive batches in one set of arrays, with each line's world box
-    (unbounded for a ray or a line) and the pack's, for the culling."""
+class Lines:
+    """The lines of several batches in one set of arrays."""
 
     origins: np.ndarray  # (N, 3) world
     directions: np.ndarray
@@ -68,6 +67,25 @@ class _Pack:
     t_max: np.ndarray
     index: np.ndarray  # (N,) edge index, -1 for an empty
     batch: np.ndarray  # (N,) index into all the batches
+
+
+def stack_lines(batches, ids=None) -> Lines:
+    """The batches' lines stacked in their order; ids: the batches' indices among all the
+    batches (default: their positions in batches)."""
+    def flat(name):  # one batch (the operator's usual case: one mesh) is used without a copy
+        columns = [getattr(b, name) for b in batches]
+        return columns[0] if len(columns) == 1 else np.concatenate(columns)
+
+    ids = np.arange(len(batches)) if ids is None else ids
+    return Lines(*(flat(n) for n in ("origins", "directions", "t_min", "t_max", "index")),
+                 np.repeat(ids, [len(b) for b in batches]))
+
+
+@dataclass
+class _Pack(Lines):
+    """Lines of consecutive batches with each line's world box (unbounded for a ray or a line)
+    and the pack's, for the culling."""
+
     lo: np.ndarray  # (N, 3)
     hi: np.ndarray
     box_lo: np.ndarray  # (3,); +inf for no lines, which no sphere reaches
@@ -92,21 +110,15 @@ def _packs(batches) -> list[_Pack]:
 
 
 def _pack(batches, ids) -> _Pack:
-    def flat(name):  # one batch (the operator's usual case: one mesh) is used without a copy
-        columns = [getattr(b, name) for b in batches]
-        return columns[0] if len(columns) == 1 else np.concatenate(columns)
-
-    origins, directions, t_min, t_max = (flat(n) for n in ("origins", "directions", "t_min",
-                                                           "t_max"))
-    finite = (np.isfinite(t_min) & np.isfinite(t_max))[:, None]
+    lines = stack_lines(batches, ids)
+    finite = (np.isfinite(lines.t_min) & np.isfinite(lines.t_max))[:, None]
     with np.errstate(invalid="ignore"):  # inf * 0 on the unbounded lines, replaced below
-        a = origins + t_min[:, None] * directions
-        b = origins + t_max[:, None] * directions
+        a = lines.origins + lines.t_min[:, None] * lines.directions
+        b = lines.origins + lines.t_max[:, None] * lines.directions
     lo = np.where(finite, np.minimum(a, b), -np.inf)
     hi = np.where(finite, np.maximum(a, b), np.inf)
-    return _Pack(origins, directions, t_min, t_max, flat("index"),
-                 np.repeat(ids, [len(b) for b in batches]), lo, hi,
-                 lo.min(axis=0, initial=np.inf), hi.max(axis=0, initial=-np.inf))
+    return _Pack(**vars(lines), lo=lo, hi=hi, box_lo=lo.min(axis=0, initial=np.inf),
+                 box_hi=hi.max(axis=0, initial=-np.inf))
 
 
 def _outside(lo, hi, centre):
