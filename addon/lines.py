@@ -73,6 +73,10 @@ class LineBatch:
 def _edge_arrays(obj, depsgraph, evaluated):
     """(co (V,3) float64 local, edges (E,2), edge indices (E,)) of the edges to use."""
     if obj.mode == "EDIT":
+        # total_edge_sel counts the edit mesh's selection: a mesh with none is not written
+        # back (a cancelled run must leave obj.data as it was, and a big one costs its write).
+        if obj.data.total_edge_sel == 0:
+            return np.empty((0, 3)), np.empty((0, 2), dtype=np.int32), np.empty(0, dtype=np.int64)
         # Writes the edit-mode mesh back to obj.data so that foreach_get sees it (no per-edge
         # Python loop through bmesh); the object stays in edit mode.
         obj.update_from_editmode()

@@ -543,3 +543,22 @@ def test_marker_names_over_blenders_limit_keep_their_index_and_are_refilled_by_n
     assert sorted(int(name.rsplit(" ", 1)[1]) for name in found) == list(range(len(found)))
     bpy.ops.object.cone_intersect()
     assert {m.name: m.as_pointer() for m in scenes.markers()} == found
+
+
+def test_no_line_in_edit_mode_cancels_without_writing_the_unselected_edit_mesh():
+    # A mesh in edit mode with no edge selected gives no line: it was written to obj.data all
+    # the same (update_from_editmode), so the cancelled run changed the mesh, and a big mesh
+    # beside the one being edited cost its whole write at every run.
+    cone = scenes.add_cone()
+    edges = scenes.add_edges("Edges", [(-3, 0, 0)], [(3, 0, 0)])
+    scenes.edit_mode(edges)
+    bpy.ops.transform.translate(value=(0, 0, 1))  # in the edit mesh only, not yet in obj.data
+    bpy.ops.mesh.select_all(action="DESELECT")
+    cone.select_set(True)
+    with pytest.raises(RuntimeError, match="No line"):
+        bpy.ops.object.cone_intersect()
+    assert [v.co.z for v in edges.data.vertices] == [0.0, 0.0]
+    bpy.ops.mesh.select_all(action="SELECT")
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}  # at the moved edge, z = 1: the apex
+    assert [m.location.z for m in scenes.markers()] == pytest.approx([1.0], abs=1e-6)
+    bpy.ops.object.mode_set(mode="OBJECT")
