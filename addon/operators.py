@@ -106,10 +106,12 @@ class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
 
     def execute(self, context):
         depsgraph = context.evaluated_depsgraph_get()
-        cones, bad, others = split_selection(selection_sources(context), depsgraph)
+        sources = selection_sources(context)
+        cones, bad, others = split_selection(sources, depsgraph)
         if not cones:
             # Before read_lines(): in edit mode it writes the edit meshes to obj.data.
-            why = "; ".join(bad + _not_cones(others, depsgraph))
+            why = ("; ".join(bad + _not_cones(others, depsgraph)) if sources
+                   else "nothing is selected")
             why = f" ({why})" if why else ""
             self.report({"ERROR"}, f"No usable cone among the selected objects{why}")
             return {"CANCELLED"}

@@ -308,6 +308,9 @@ def assert_cancelled_without_change(match):
 def test_no_cone_is_an_error_that_changes_nothing():
     scenes.select(scenes.add_edges("Edges", [(0, 0, 0)], [(1, 0, 0)]))
     assert_cancelled_without_change("No usable cone")
+    scenes.select()
+    assert_cancelled_without_change(r"No usable cone among the selected objects \(nothing is "
+                                    r"selected\)")
 
 
 def test_no_cone_error_says_why_the_selected_meshes_are_not_cones():
