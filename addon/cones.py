@@ -67,8 +67,10 @@ def _describe(label, cone, sides=None):
 
 def _matrix(obj):
     matrix = np.array(obj.matrix_world, dtype=np.float64)
+    if not np.isfinite(matrix).all():
+        raise BadCone("non-finite transform")
     singular = np.linalg.svd(matrix[:3, :3], compute_uv=False)
-    if not np.isfinite(matrix).all() or singular[0] == 0.0 or singular[-1] < SINGULAR * singular[0]:
+    if singular[0] == 0.0 or singular[-1] < SINGULAR * singular[0]:
         raise BadCone("zero or singular scale")
     return matrix
 

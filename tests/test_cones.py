@@ -167,6 +167,15 @@ def test_zero_scale_cone_is_a_bad_cone():
             read_cone(obj, depsgraph())
 
 
+def test_a_cone_placed_at_nan_is_a_bad_cone_saying_so():
+    # It read "zero or singular scale", which sent the user to a scale that was fine.
+    obj = scenes.add_cone()
+    obj.location.x = math.nan
+    bpy.context.view_layer.update()
+    with pytest.raises(BadCone, match=r"^non-finite transform$"):
+        read_cone(obj, depsgraph())
+
+
 @pytest.mark.parametrize(("builder", "reason"), [
     ("primitive_cube_add", "cylinder"), ("primitive_uv_sphere_add", "rings"),
     ("primitive_cylinder_add", "cylinder"), ("primitive_plane_add", "no apex"),
