@@ -20,6 +20,8 @@ AXES = {"X": (0, 1.0), "Y": (1, 1.0), "Z": (2, 1.0), "-X": (0, -1.0), "-Y": (1, 
 # registered properties and custom properties share one group, so a user's cone with settings
 # would look tagged (and be skipped, and be deleted by Clear Markers).
 MARKER_TAG = "cone_hits_marker"
+# What collection instances are counted as (by read_lines, and in the no-cone error).
+INSTANCES_SKIPPED = "collection instances (not expanded)"
 
 
 def is_marker(obj) -> bool:
@@ -55,6 +57,13 @@ def is_placeholder(obj) -> bool:
     if missing is not None:
         return missing
     return obj.library is not None and library_missing(obj.library)
+
+
+def is_collection_instance(obj) -> bool:
+    """Whether obj is an empty instancing a collection: it places other objects, it is no
+    pointer, and what it instances is not read."""
+    return obj.type == "EMPTY" and obj.instance_type == "COLLECTION" and bool(
+        obj.instance_collection)
 
 
 @dataclass
@@ -157,8 +166,8 @@ def read_lines(objects, depsgraph, *, edge_mode="SEGMENT", empty_mode="RAY", emp
 
     objects: the candidate line sources (the caller leaves out the cones); objects that are
     neither meshes nor empties, the add-on's own markers and placeholders of missing linked
-    data are ignored. An empty that instances a collection is skipped and counted: it places
-    other objects, it is no pointer, and what it instances is not read.
+    data are ignored. An empty that instances a collection is skipped and counted
+    (is_collection_instance()).
     """
     if edge_mode not in EDGE_RANGES:
         raise ValueError(f"edge_mode must be one of {sorted(EDGE_RANGES)}, got {edge_mode!r}")
@@ -173,8 +182,8 @@ def read_lines(objects, depsgraph, *, edge_mode="SEGMENT", empty_mode="RAY", emp
             continue
         if obj.type == "MESH":
             batch = _mesh_batch(obj, depsgraph, edge_mode, evaluated, skipped)
-        elif obj.type == "EMPTY" and obj.instance_type == "COLLECTION" and obj.instance_collection:
-            skipped["collection instances (not expanded)"] += 1
+        elif is_collection_instance(obj):
+            skipped[INSTANCES_SKIPPED] += 1
             continue
         elif obj.type == "EMPTY":
             batch = _empty_batch(obj, empty_mode, empty_axis, skipped)

@@ -17,7 +17,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from . import markers
 from .cones import NotACone, read_cone, selection_sources, split_selection, type_name
-from .lines import read_lines
+from .lines import INSTANCES_SKIPPED, is_collection_instance, read_lines
 from .properties import DEFAULT_COLLECTION, EMPTY_DISPLAY_TYPES, SharedOptions
 from .solve import merge, solve
 
@@ -39,8 +39,9 @@ _NOT_CONES_SHOWN = 3
 
 
 def _not_cones(others, depsgraph):
-    """'name: not a cone (reason)' for the first selected meshes: a mesh the user meant as a
-    cone (bevelled, deformed, a cylinder) is taken for a line source without a word."""
+    """'name: not a cone (reason)' for the first selected meshes (a mesh the user meant as a
+    cone, bevelled, deformed, a cylinder, is taken for a line source without a word), and the
+    count of collection instances."""
     meshes = [obj for obj in others if obj.type == "MESH"]
     texts = []
     for obj in meshes[:_NOT_CONES_SHOWN]:
@@ -50,6 +51,10 @@ def _not_cones(others, depsgraph):
             texts.append(f"{obj.name_full}: not a cone ({exc})")
     if len(meshes) > _NOT_CONES_SHOWN:
         texts.append(f"{len(meshes) - _NOT_CONES_SHOWN} more meshes")
+    # A cone inside an instanced collection is not read either.
+    instances = sum(map(is_collection_instance, others))
+    if instances:
+        texts.append(f"{instances} {INSTANCES_SKIPPED}")
     return texts
 
 

@@ -565,3 +565,13 @@ def test_no_line_in_edit_mode_cancels_without_writing_the_unselected_edit_mesh()
     assert bpy.ops.object.cone_intersect() == {"FINISHED"}  # at the moved edge, z = 1: the apex
     assert [m.location.z for m in scenes.markers()] == pytest.approx([1.0], abs=1e-6)
     bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_no_cone_error_counts_collection_instances():
+    # A cone inside an instanced collection is not read: the error named only the line.
+    rig = bpy.data.collections.new("Rig")
+    scenes.move_to_collection(scenes.add_cone("Rig Cone"), rig)
+    instance = scenes.add_collection_instance("Rig", rig)
+    scenes.select(instance, scenes.add_edges("Edges", [(-3, 0, 0)], [(3, 0, 0)]))
+    assert_cancelled_without_change(r"No usable cone among the selected objects \(Edges: not a "
+                                    r"cone \(.*\); 1 collection instances \(not expanded\)\)$")
