@@ -47,7 +47,7 @@ def _cut(name, size):
 
 
 def _marker_name(cone, source, k, limit):
-    """"Hit CONE x SOURCE k" within Blender's name limit, the longer of the two names cut.
+    """The name "Hit CONE x SOURCE k" within Blender's name limit, the longer name cut.
 
     Blender would cut the end: the index k first, and the names that then coincide take .001
     suffixes, so no re-run would find its markers by name again (each renamed all of them)."""
@@ -55,12 +55,15 @@ def _marker_name(cone, source, k, limit):
     over = len(name.encode("utf-8")) - limit
     if over <= 0:
         return name
-    sizes = [len(cone.encode("utf-8")), len(source.encode("utf-8"))]
-    room = sum(sizes) - over
-    # The shorter keeps all of itself up to half the room; the longer gets the rest.
-    short = min(sizes[0], sizes[1], room // 2)
-    cone_size, source_size = (short, room - short) if sizes[0] <= sizes[1] else (room - short,
-                                                                                  short)
+    cone_size, source_size = len(cone.encode("utf-8")), len(source.encode("utf-8"))
+    room = cone_size + source_size - over
+    # Each keeps up to half the room, and the longer also what the shorter leaves of its half.
+    if cone_size <= source_size:
+        cone_size = min(cone_size, room // 2)
+        source_size = room - cone_size
+    else:
+        source_size = min(source_size, room // 2)
+        cone_size = room - source_size
     return f"Hit {_cut(cone, cone_size)} x {_cut(source, source_size)} {k}"
 
 
