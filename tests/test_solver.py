@@ -457,6 +457,19 @@ def test_generator_segment_from_the_apex_ends_on_a_frustums_small_rim(place, ang
             assert_hits(solve(place, (0, 0, 0), rim, 0, 3, **frustum), Kind.SEGMENT, [1, 2])
 
 
+# Found by review: a short segment lying on the surface of a near-flat cone (across its base
+# disk, or along a generator) is clipped to its own range at both ends, but its length was
+# measured against the errors of the solid's far-off ends (a rim 2e6 away, known to ~1e-2):
+# the segment came back as a single CROSSING at its start, an end made by the clipping alone.
+def test_short_segment_on_the_surface_of_a_near_flat_cone_is_a_segment(place):
+    flat = {"angle": math.pi / 2 - 1e-6, "height": 2.0}
+    generator = np.array([math.tan(flat["angle"]), 0.0, 1.0])  # at height 1, about 1e6 long
+    for p, d, end in (((0, 0, 2), (1, 0, 0), 1e-3), (generator, generator, 1e-9)):
+        for lo in (0.0, -end):
+            assert_hits(solve(place, p, d, lo, end, **flat), Kind.SEGMENT, [lo, end],
+                        rel=1e-6 * end)
+
+
 def test_line_through_the_base_crosses_an_open_cone_once(place):
     # Enters through the side at height 1, would leave through the (absent) base.
     d = np.array([0.0, 0.0, 1.0])
