@@ -472,7 +472,7 @@ def _lean(cone: Cone, p, d, t_lo, t_hi, out_t, out_count, out_kind, work) -> np.
     accept &= m
     np.less(nd, 1e200, out=m)
     accept &= m
-    if t_lo.strides == (0,):
+    if t_lo.strides == (0,) and t_hi.strides == (0,):  # one range for all rows
         if not t_lo[0] < t_hi[0]:
             accept[:] = False
     else:

@@ -664,6 +664,20 @@ def test_empty_scalar_ranges_are_invalid_for_every_line():
         assert (hits.count == 0).all() and np.isnan(hits.t).all()
 
 
+# Found by review: with one end of the range a scalar and the other an array, the lean tier
+# checked the first row's range for the whole batch, so a later reversed or NaN range came back
+# as NONE (as INVALID when the row was alone, or when both ends were arrays).
+@pytest.mark.parametrize(("t_min", "t_max"), [
+    (0.0, [5.0, -1.0, np.nan, 5.0]), ([0.0, 5.0, np.nan, 0.0], 4.0)])
+def test_a_scalar_end_with_an_array_end_checks_every_rows_range(t_min, t_max):
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    hits = intersect(cone, [(-3, 0, 1)] * 4, (1, 0, 0), t_min, t_max)
+    np.testing.assert_array_equal(
+        hits.kind, [Kind.CROSSING, Kind.INVALID, Kind.INVALID, Kind.CROSSING])
+    np.testing.assert_allclose(hits.t[[0, 3]], [[2.5, 3.5], [2.5, 3.5]])
+    assert (hits.count[1:3] == 0).all() and np.isnan(hits.t[1:3]).all()
+
+
 def test_points_are_origins_plus_t_directions():
     cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
     hits = intersect(cone, [[-3, 0, 1], [-3, 0.5, 1], [-3, 5, 1]], [1, 0, 0])
