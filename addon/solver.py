@@ -1050,11 +1050,11 @@ def _finish(cone: Cone, g: _Rows):
             kind[touch_hit] = Kind.TANGENT
             res0[touch_hit] = mid[touch_hit]
 
-            # An end the line's range clips is exact but for what J's own end error reaches
-            # past it (a short segment across the base of a near-flat cone, whose far rim is
-            # known to ~1e-2, is not one point).
-            e_seg = (np.where(tau_lo > j_lo, np.maximum(e_lo - (tau_lo - j_lo), 0.0), e_lo)
-                     + np.where(tau_hi < j_hi, np.maximum(e_hi - (j_hi - tau_hi), 0.0), e_hi))
+            # An end the line's range clips is exact: only the ends of J that remain carry
+            # their errors (a short segment across the base of a near-flat cone, whose far rim
+            # is known to ~1e-2, is not one point).
+            e_seg = (np.where(tau_lo > j_lo, 0.0, e_lo)
+                     + np.where(tau_hi < j_hi, 0.0, e_hi))
             _put_segments(kind, res0, res1, on_surface, np.maximum(j_lo, tau_lo),
                           np.minimum(j_hi, tau_hi), e_seg)
     else:
