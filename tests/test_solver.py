@@ -468,6 +468,11 @@ def test_short_segment_on_the_surface_of_a_near_flat_cone_is_a_segment(place):
         for lo in (0.0, -end):
             assert_hits(solve(place, p, d, lo, end, **flat), Kind.SEGMENT, [lo, end],
                         rel=1e-6 * end)
+    # Likewise a short segment ending 0.01 short of the rim, within the rim's error bound but
+    # far outside its true uncertainty: the clipped ends are the segment's.
+    rim = 2.0 * math.tan(flat["angle"])
+    assert_hits(solve(place, (0, 0, 2), (1, 0, 0), rim - 0.02, rim - 0.01, **flat),
+                Kind.SEGMENT, [rim - 0.02, rim - 0.01])
 
 
 def test_line_through_the_base_crosses_an_open_cone_once(place):
