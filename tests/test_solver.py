@@ -457,6 +457,24 @@ def test_generator_segment_from_the_apex_ends_on_a_frustums_small_rim(place, ang
             assert_hits(solve(place, (0, 0, 0), rim, 0, 3, **frustum), Kind.SEGMENT, [1, 2])
 
 
+# Found by review: a short segment lying on the surface of a near-flat cone (across its base
+# disk, or along a generator) is clipped to its own range at both ends, but its length was
+# measured against the errors of the solid's far-off ends (a rim 2e6 away, known to ~1e-2):
+# the segment came back as a single CROSSING at its start, an end made by the clipping alone.
+def test_short_segment_on_the_surface_of_a_near_flat_cone_is_a_segment(place):
+    flat = {"angle": math.pi / 2 - 1e-6, "height": 2.0}
+    generator = np.array([math.tan(flat["angle"]), 0.0, 1.0])  # at height 1, about 1e6 long
+    for p, d, end in (((0, 0, 2), (1, 0, 0), 1e-3), (generator, generator, 1e-9)):
+        for lo in (0.0, -end):
+            assert_hits(solve(place, p, d, lo, end, **flat), Kind.SEGMENT, [lo, end],
+                        rel=1e-6 * end)
+    # Likewise a short segment ending 0.01 short of the rim, within the rim's error bound but
+    # far outside its true uncertainty: the clipped ends are the segment's.
+    rim = 2.0 * math.tan(flat["angle"])
+    assert_hits(solve(place, (0, 0, 2), (1, 0, 0), rim - 0.02, rim - 0.01, **flat),
+                Kind.SEGMENT, [rim - 0.02, rim - 0.01])
+
+
 def test_line_through_the_base_crosses_an_open_cone_once(place):
     # Enters through the side at height 1, would leave through the (absent) base.
     d = np.array([0.0, 0.0, 1.0])
@@ -649,6 +667,20 @@ def test_empty_scalar_ranges_are_invalid_for_every_line():
         hits = intersect(cone, [(-3, 0, 1), (0, 0, -1)], [(1, 0, 0), (0, 0, 1)], t_min, t_max)
         np.testing.assert_array_equal(hits.kind, [Kind.INVALID, Kind.INVALID])
         assert (hits.count == 0).all() and np.isnan(hits.t).all()
+
+
+# Found by review: with one end of the range a scalar and the other an array, the lean tier
+# checked the first row's range for the whole batch, so a later reversed or NaN range came back
+# as NONE (as INVALID when the row was alone, or when both ends were arrays).
+@pytest.mark.parametrize(("t_min", "t_max"), [
+    (0.0, [5.0, -1.0, np.nan, 5.0]), ([0.0, 5.0, np.nan, 0.0], 4.0)])
+def test_a_scalar_end_with_an_array_end_checks_every_rows_range(t_min, t_max):
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    hits = intersect(cone, [(-3, 0, 1)] * 4, (1, 0, 0), t_min, t_max)
+    np.testing.assert_array_equal(
+        hits.kind, [Kind.CROSSING, Kind.INVALID, Kind.INVALID, Kind.CROSSING])
+    np.testing.assert_allclose(hits.t[[0, 3]], [[2.5, 3.5], [2.5, 3.5]])
+    assert (hits.count[1:3] == 0).all() and np.isnan(hits.t[1:3]).all()
 
 
 def test_points_are_origins_plus_t_directions():
