@@ -173,7 +173,8 @@ def solve(vertex, axis, angle, height, h_min, capped, origin, direction, t_min, 
     def in_range(tau):
         tau_close(tau, tau_lo)
         tau_close(tau, tau_hi)
-        return tau_lo <= tau <= tau_hi
+        slack = _ZERO * t_size
+        return tau_lo - slack <= tau <= tau_hi + slack
 
     def result(kind, taus):
         return kind, [tau + s for tau in taus], near.flag, [spreads.get(t, 0) for t in taus]
@@ -181,9 +182,9 @@ def solve(vertex, axis, angle, height, h_min, capped, origin, direction, t_min, 
     def clip_segment(ta, tb):
         ta, tb = max(ta, tau_lo), min(tb, tau_hi)
         tau_close(ta, tb)
-        if tb < ta:
+        if tb < ta - _ZERO * t_size:
             return result(Kind.NONE, [])
-        if tb == ta:
+        if tb <= ta + _ZERO * t_size:
             return result(Kind.CROSSING, [ta])
         return result(Kind.SEGMENT, [ta, tb])
 
@@ -228,7 +229,7 @@ def solve(vertex, axis, angle, height, h_min, capped, origin, direction, t_min, 
     if mp.inf == H and ((not c2_zero and c2 > 0) or (c2_zero and c1 * g1 > 0)):
         lo, hi = (lo, mp.inf) if g1 > 0 else (-mp.inf, hi)
     tau_close(lo, hi)
-    if lo == hi:
+    if hi - lo <= _ZERO * t_size:
         return result(Kind.TANGENT, [lo]) if in_range(lo) else result(Kind.NONE, [])
     hits = [tau for tau in (lo, hi) if mp.isfinite(tau) and in_range(tau)]
     return result(Kind.CROSSING if hits else Kind.NONE, hits)

@@ -273,3 +273,19 @@ def test_a_steep_line_from_far_away_is_not_taken_for_one_in_a_cap_plane(
                              lean=lean)
     assert (hits.kind[0], hits.count[0]) == (Kind.CROSSING, 1)
     assert hits.t[0, 0] == pytest.approx(float(ts[0]), rel=1e-9)
+
+
+@pytest.mark.parametrize("lean", [True, False])
+def test_a_cap_crossing_exactly_on_a_range_end_is_a_hit_for_the_oracle_too(lean):
+    # At t = 0 this line is exactly on the base plane (height 2) inside the base disk: the
+    # solid is entered there. The oracle's re-based tau of that crossing came out -7.8e-62, a
+    # tie with the range end that its strict comparisons dropped without a near flag.
+    cone = Cone((-6.0, 8.0, -2.0), (0.0, 1.0, 0.0), 1.5705633712608946, 2.0, 0.5)
+    origin, direction = (-3846.0, 10.0, 6398.0), (2048.0, -2.0, 2816.0)
+    kind, ts, near, _ = oracle.solve(cone.vertex, cone.axis, cone.angle, cone.height,
+                                     cone.h_min, cone.capped, origin, direction, 0.0, 0.5)
+    assert (kind, len(ts), near) == (Kind.CROSSING, 2, False)
+    assert float(ts[0]) == pytest.approx(0.0, abs=1e-12)
+    hits = solver._intersect(cone, np.array(origin), np.array(direction), 0.0, 0.5, lean=lean)
+    assert (hits.kind[0], hits.count[0]) == (Kind.CROSSING, 2)
+    assert hits.t[0] == pytest.approx([float(t) for t in ts], rel=1e-9, abs=1e-12)
