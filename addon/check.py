@@ -45,8 +45,11 @@ open_mainfile(load_ui=False, use_scripts=False), after switching the auto-run pr
 and Blender workers start with --factory-startup --disable-autoexec: no text block, driver or
 other Python stored in a file runs, whatever the user's preferences say. If a process crashes
 or exceeds --timeout (default 600 s), only the file it was on becomes an error row; the others
-go on. Missing, unreadable, truncated and non-.blend files, broken symbolic links and
-FIFOs or devices are error rows with the reason. In folders, names ending in .blend in any
+go on. A process that does not start within --timeout (but at least 30 s) is killed and
+another started; after two such failures in a row, with no working process left, the files
+not yet checked are error rows "could not start a checker process (...)". Missing,
+unreadable, truncated and non-.blend files, broken symbolic links and FIFOs or devices are
+error rows with the reason. In folders, names ending in .blend in any
 case are taken (not .blend1 backups).
 
 Scale. --shard K/N checks every N-th file of the sorted list starting at the K-th (1 <= K <= N),
@@ -97,6 +100,11 @@ MAX_LINES_LISTED = 10
 LOG_LINES, LOG_CHARS = 3, 400
 # Seconds a file may take (--timeout): a file that hangs Blender must not stall a run forever.
 DEFAULT_TIMEOUT = 600.0
+# Seconds a checker process may take to start (import bpy or start Blender, register the
+# add-on) when --timeout is shorter: a process that hangs before taking any file (a site hook
+# on a dead network share) must not stall the run either, but a tiny --timeout bounds a file's
+# check, and starting Blender on a loaded machine can take tens of seconds.
+MIN_STARTUP = 30.0
 # The longest single wait for the checker processes, in seconds (see _Pool._wait).
 MAX_WAIT = 3600.0
 # The path of the one error row of the reports of a run refused before checking anything.
@@ -275,7 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar="SECONDS",
                         help="a file taking longer is an error (its process is killed), so "
                         "that one hanging file cannot stall the run (default "
-                        f"{DEFAULT_TIMEOUT:g}; inf: no limit)")
+                        f"{DEFAULT_TIMEOUT:g}; inf: no limit); a checker process gets as long, "
+                        f"but at least {MIN_STARTUP:g} s, to start")
     parser.add_argument("--shard", type=_shard, metavar="K/N",
                         help="check only the K-th of N interleaved slices of the sorted files")
     # The checker processes this one starts (see _Worker); not for users.
@@ -721,7 +730,7 @@ class _Worker:
         self.buffer = b""
         self.ready = False
         self.task = None
-        self.since = 0.0
+        self.since = time.monotonic()  # when it started, then when it got its file
         self.timed_out = False
 
     def send(self, task):
@@ -758,11 +767,22 @@ class _Pool:
     def __init__(self, options, jobs, isolate, timeout):
         self.command, self.env = _worker_command(options)
         self.jobs, self.isolate, self.timeout = jobs, isolate, timeout
+        self.startup = max(timeout, MIN_STARTUP)
+
+    def _deadline(self, worker) -> float | None:
+        """When worker is overdue: --timeout after it got its file, the start-up bound after
+        it started if it is not ready yet; None when it is waiting for nothing (or killed)."""
+        if worker.timed_out:
+            return None
+        if worker.task:
+            return worker.since + self.timeout
+        if not worker.ready:
+            return worker.since + self.startup
+        return None
 
     def _wait(self, workers) -> float | None:
-        """How long to wait for a worker: until the nearest --timeout deadline, if any."""
-        deadlines = [w.since + self.timeout for w in workers
-                     if w.task and self.timeout and not w.timed_out]
+        """How long to wait for a worker: until the nearest deadline, if any."""
+        deadlines = [d for d in map(self._deadline, workers) if d is not None]
         if not deadlines:
             return None
         # Capped: the selector takes no wait as long as --timeout inf (no limit) or 1e12.
@@ -771,7 +791,7 @@ class _Pool:
     def run(self, tasks: collections.deque, done) -> None:
         selector = selectors.DefaultSelector()
         workers: list[_Worker] = []
-        ever_ready, startup_failures = False, 0
+        failed_starts = 0  # since a process last became ready
 
         def start():
             worker = _Worker(self.command, self.env)
@@ -785,21 +805,24 @@ class _Pool:
                 worker.close_input()  # the worker ends after its last row
 
         def ended(worker):
-            nonlocal startup_failures
+            nonlocal failed_starts
             selector.unregister(worker.fd)
             os.close(worker.fd)
             workers.remove(worker)
             why = worker.death()
+            if worker.timed_out:
+                why = (f"timed out after {self.timeout:g} s; killed" if worker.task else
+                       f"it did not start within {self.startup:g} s; killed")
             if worker.task:
-                if worker.timed_out:
-                    why = f"timed out after {self.timeout:g} s; killed"
                 done(worker.task["index"], report.error_row(
                     worker.task["display"],
                     f"the checker process ended while checking this file ({why})"))
             if not worker.ready:
-                startup_failures += 1
-                # None ever came up (no bpy, a broken add-on): nor will the next one.
-                if not ever_ready and (startup_failures >= 2 or not workers):
+                failed_starts += 1
+                # Two starts in a row failed (no bpy, a broken add-on, a start-up that hangs)
+                # and no working process is left to take the files: nor will the next one
+                # come up, and restarting for ever would never end the run.
+                if failed_starts >= 2 and not any(w.ready for w in workers):
                     while tasks:
                         task = tasks.popleft()
                         done(task["index"], report.error_row(
@@ -819,20 +842,24 @@ class _Pool:
                         continue
                     for message in worker.messages(data):
                         if message.get("ready"):
-                            worker.ready = ever_ready = True
+                            worker.ready = True
+                            failed_starts = 0
                             feed(worker)
                             continue
                         task, worker.task = worker.task, None
                         done(task["index"], message)
                         if not self.isolate:
                             feed(worker)
-                if self.timeout:
-                    now = time.monotonic()
-                    for worker in workers:
-                        if worker.task and not worker.timed_out and (
-                                now - worker.since >= self.timeout):
-                            worker.timed_out = True
-                            worker.proc.kill()  # its pipe's end then reports the file
+                now = time.monotonic()
+                for worker in workers:
+                    deadline = self._deadline(worker)
+                    if deadline is not None and now >= deadline:
+                        worker.timed_out = True
+                        worker.proc.kill()  # its pipe's end then reports the file
+                    elif not tasks and not worker.ready and worker.proc.poll() is None:
+                        # Still starting with no file left for it: it holds none, and one that
+                        # hangs would keep the run waiting for its start-up bound.
+                        worker.proc.kill()
         finally:
             for worker in workers:
                 worker.proc.kill()

@@ -518,6 +518,46 @@ def test_each_file_over_the_timeout_is_an_error_and_the_run_goes_on(cli, files, 
     assert all("timed out after 0.001 s" in row["error"] for row in rows), rows
 
 
+# A site hook (sitecustomize on PYTHONPATH, as studios put on a network share) that hangs
+# before a checker process reports ready; the checker itself (no --worker) is left alone. Both
+# Blenders honour PYTHONPATH. With "first", only the first checker process to start hangs.
+HANGING_SITECUSTOMIZE = """\
+import os, sys, time
+if "--worker" in sys.argv:
+    try:
+        if {only_first}:
+            os.close(os.open({lock!r}, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        time.sleep(3600)
+    except FileExistsError:
+        pass
+"""
+
+
+@pytest.mark.parametrize("which", ["first", "every"])
+def test_a_checker_process_that_hangs_while_starting_is_bounded(cli, files, tmp_path, which):
+    """A process stuck before it takes a file holds none: it is killed after the start-up
+    bound (--timeout, but never under 30 s) and another one is started; when starts keep
+    failing, the files are error rows saying so, and the run ends."""
+    folder, _ = files
+    hook = tmp_path / "site"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(HANGING_SITECUSTOMIZE.format(
+        only_first=which == "first", lock=str(tmp_path / "hung")))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "1",
+                     "--jobs", "1" if which == "first" else "2", "--json", tmp_path / "r.json",
+                     env=env)
+    rows = _report(tmp_path / "r.json")["files"]
+    if which == "first":
+        assert result.returncode == 0, result.stdout + result.stderr
+        assert [row["status"] for row in rows] == ["pass", "pass"]
+    else:
+        assert result.returncode == 2, result.stdout + result.stderr
+        assert [row["error"] for row in rows] == [
+            "could not start a checker process (it did not start within 30 s; killed)"] * 2
+
+
 def test_sample_scenes_pass():
     """The README's main job: the checker over sample_scenes/ (written by bpy 4.5)."""
     cli = _invocation("python")
