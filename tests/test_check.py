@@ -724,6 +724,8 @@ source, target = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sy
 bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
 if target.endswith("group.blend"):
     bpy.context.scene["cone_hits_expected"] = {"Cone": 6, "Spot": 2}  # a dict, not JSON text
+elif target.endswith("twice.blend"):  # the right count last: taking it would pass
+    bpy.context.scene["cone_hits_expected"] = '{"Cone": 5, "Spot": 2, "Cone": 6}'
 else:
     bpy.context.scene["cone_hits_expected"] = '{"Cone": "six"}'
 bpy.ops.wm.save_as_mainfile(filepath=target)
@@ -755,6 +757,25 @@ def test_write_expectations_repairs_an_unreadable_stored_expectation(cli, files,
     assert cli.run(tmp_path / "markers", "--json", tmp_path / "markers.json").returncode == 2
     assert [row["status"] for row in _report(tmp_path / "markers.json")["files"]] == [
         "error", "error"]
+
+
+def test_a_cone_named_twice_in_the_stored_expectation_is_an_error_that_can_be_repaired(
+        cli, files, tmp_path):
+    folder, _ = files
+    setter = tmp_path / "set_expectation.py"
+    setter.write_text(EXPECTATION_SETTER)
+    twice = tmp_path / "scenes" / "twice.blend"
+    twice.parent.mkdir()
+    made = cli.run_script(str(setter), str(folder / "good.blend"), str(twice))
+    assert made.returncode == 0, made.stdout + made.stderr
+    result = cli.run(twice, "--write-expectations", "--output-dir", tmp_path / "fixed",
+                     "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert row["status"] == "error"
+    assert row["error"] == "scene['cone_hits_expected'] gives the cone 'Cone' twice (5 and 6)"
+    fixed = cli.run(tmp_path / "fixed", "--json", tmp_path / "fixed.json")
+    assert fixed.returncode == 0, fixed.stdout + fixed.stderr
 
 
 def test_odd_file_names_are_reported_and_printed_without_an_error(cli, files, tmp_path):
