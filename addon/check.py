@@ -1127,25 +1127,17 @@ def _expectations(scene):
     if text is None:
         return None
     try:
-        expected = json.loads(text, object_pairs_hook=_without_repeats)
+        expected = json.loads(text, object_pairs_hook=report.without_repeats)
+    except report.RepeatedKey as exc:
+        # Which of the two counts was meant cannot be told.
+        raise CheckError(f"scene[{EXPECTED_KEY!r}] gives the cone {exc.key!r} twice "
+                         f"({exc.first!r} and {exc.last!r})") from None
     except (TypeError, ValueError) as exc:
         raise CheckError(f"scene[{EXPECTED_KEY!r}] is not a JSON string: {exc}") from None
     if not (isinstance(expected, dict)
             and all(isinstance(v, int) and not isinstance(v, bool) for v in expected.values())):
         raise CheckError(f"scene[{EXPECTED_KEY!r}] is not a JSON object of cone names to hit "
                          "counts")
-    return expected
-
-
-def _without_repeats(pairs: list) -> dict:
-    """A JSON object of the stored expectations, refusing a name given twice: json.loads would
-    keep the last count silently, and which of the two was meant cannot be told."""
-    expected = {}
-    for name, count in pairs:
-        if name in expected:
-            raise CheckError(f"scene[{EXPECTED_KEY!r}] gives the cone {name!r} twice "
-                             f"({expected[name]!r} and {count!r})")
-        expected[name] = count
     return expected
 
 

@@ -81,7 +81,7 @@ def write_json(path: str, rows: list[dict]) -> None:
 def read_json(path: str) -> list[dict]:
     """The rows of a report written by write_json (ValueError when it is not one)."""
     with open(path, encoding="utf-8") as f:
-        report = json.load(f)
+        report = json.load(f, object_pairs_hook=without_repeats)
     if not isinstance(report, dict) or not isinstance(report.get("files"), list):
         raise ValueError(f"{path}: not a cone-hits check report (no 'files' list)")
     rows = report["files"]
@@ -90,6 +90,25 @@ def read_json(path: str) -> list[dict]:
         if problem:
             raise ValueError(f"{path}: {problem}: {row!r:.200}")
     return rows
+
+
+class RepeatedKey(ValueError):
+    """A JSON object giving one key twice, which json.load would take silently, keeping the
+    last value (a report row saying "error", then "pass", would merge as a pass)."""
+
+    def __init__(self, key, first, last):
+        super().__init__(f"the key {key!r} is given twice ({first!r} and {last!r})")
+        self.key, self.first, self.last = key, first, last
+
+
+def without_repeats(pairs: list) -> dict:
+    """json.load's object_pairs_hook refusing a key given twice (RepeatedKey)."""
+    seen = {}
+    for key, value in pairs:
+        if key in seen:
+            raise RepeatedKey(key, seen[key], value)
+        seen[key] = value
+    return seen
 
 
 def _row_problem(row) -> str | None:

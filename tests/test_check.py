@@ -448,6 +448,9 @@ def test_merge_takes_a_malformed_report_as_one_error_row(tmp_path):
         "bad_mismatch": json.dumps([_plain_row("b.blend", status="fail", mismatches=[{}])]),
         "text_count": json.dumps([_plain_row("c.blend", hits="2")]),
         "nan": json.dumps([_plain_row("d.blend", max_deviation=float("nan"))]),
+        # A row saying both: json.load would keep the last one, a pass.
+        "two_statuses": json.dumps([_plain_row("e.blend", status="error")])[:-2]
+        + ', "status": "pass"}]',
     }
     for name, files in malformed.items():
         (tmp_path / f"{name}.json").write_text(f'{{"files": {files}}}')
