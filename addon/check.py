@@ -814,9 +814,12 @@ class _Pool:
                 why = (f"timed out after {self.timeout:g} s; killed" if worker.task else
                        f"it did not start within {self.startup:g} s; killed")
             if worker.task:
-                done(worker.task["index"], report.error_row(
+                row = report.error_row(
                     worker.task["display"],
-                    f"the checker process ended while checking this file ({why})"))
+                    f"the checker process ended while checking this file ({why})")
+                # The time it took (JUnit's): a file that timed out after 600 s took 600 s.
+                row["_seconds"] = time.monotonic() - worker.since
+                done(worker.task["index"], row)
             if not worker.ready:
                 failed_starts += 1
                 # Two starts in a row failed (no bpy, a broken add-on, a start-up that hangs)

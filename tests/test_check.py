@@ -515,10 +515,13 @@ def test_a_timeout_of_inf_or_a_huge_one_is_no_limit(cli, files, tmp_path):
 def test_each_file_over_the_timeout_is_an_error_and_the_run_goes_on(cli, files, tmp_path):
     folder, _ = files
     result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "0.001",
-                     "--jobs", "1", "--json", tmp_path / "r.json")
+                     "--jobs", "1", "--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml")
     assert result.returncode == 2
     rows = _report(tmp_path / "r.json")["files"]
     assert all("timed out after 0.001 s" in row["error"] for row in rows), rows
+    # Each took the time until it was killed, not none.
+    suite = ET.parse(tmp_path / "r.xml").getroot()
+    assert [float(case.get("time")) >= 0.001 for case in suite.iter("testcase")] == [True] * 2
 
 
 # A site hook (sitecustomize on PYTHONPATH, as studios put on a network share) that hangs
