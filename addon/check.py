@@ -1135,7 +1135,7 @@ def _expectations(scene):
         # Which of the two counts was meant cannot be told.
         raise CheckError(f"scene[{EXPECTED_KEY!r}] gives the cone {exc.key!r} twice "
                          f"({exc.first!r} and {exc.last!r})") from None
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, RecursionError) as exc:  # RecursionError: nested too deep
         raise CheckError(f"scene[{EXPECTED_KEY!r}] is not a JSON string: {exc}") from None
     if not (isinstance(expected, dict)
             and all(isinstance(v, int) and not isinstance(v, bool) for v in expected.values())):

@@ -81,7 +81,10 @@ def write_json(path: str, rows: list[dict]) -> None:
 def read_json(path: str) -> list[dict]:
     """The rows of a report written by write_json (ValueError when it is not one)."""
     with open(path, encoding="utf-8") as f:
-        report = json.load(f, object_pairs_hook=without_repeats)
+        try:
+            report = json.load(f, object_pairs_hook=without_repeats)
+        except RecursionError:
+            raise ValueError(f"{path}: nested too deeply to be a report") from None
     if not isinstance(report, dict) or not isinstance(report.get("files"), list):
         raise ValueError(f"{path}: not a cone-hits check report (no 'files' list)")
     rows = report["files"]

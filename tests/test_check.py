@@ -451,6 +451,7 @@ def test_merge_takes_a_malformed_report_as_one_error_row(tmp_path):
         # A row saying both: json.load would keep the last one, a pass.
         "two_statuses": json.dumps([_plain_row("e.blend", status="error")])[:-2]
         + ', "status": "pass"}]',
+        "too_deep": "[" * 100000,
     }
     for name, files in malformed.items():
         (tmp_path / f"{name}.json").write_text(f'{{"files": {files}}}')
@@ -730,6 +731,8 @@ source, target = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sy
 bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
 if target.endswith("group.blend"):
     bpy.context.scene["cone_hits_expected"] = {"Cone": 6, "Spot": 2}  # a dict, not JSON text
+elif target.endswith("deep.blend"):  # too deep for json.loads
+    bpy.context.scene["cone_hits_expected"] = "[" * 100000
 elif target.endswith("twice.blend"):  # the right count last: taking it would pass
     bpy.context.scene["cone_hits_expected"] = '{"Cone": 5, "Spot": 2, "Cone": 6}'
 else:
@@ -748,21 +751,21 @@ def test_write_expectations_repairs_an_unreadable_stored_expectation(cli, files,
     setter.write_text(EXPECTATION_SETTER)
     scenes = tmp_path / "scenes"
     scenes.mkdir()
-    for name in ("group.blend", "text.blend"):
+    for name in ("deep.blend", "group.blend", "text.blend"):
         made = cli.run_script(str(setter), str(folder / "good.blend"), str(scenes / name))
         assert made.returncode == 0, made.stdout + made.stderr
     result = cli.run(scenes, "--write-expectations", "--output-dir", tmp_path / "fixed",
                      "--save-markers", tmp_path / "markers", "--json", tmp_path / "r.json")
     assert result.returncode == 2, result.stdout + result.stderr
     rows = _report(tmp_path / "r.json")["files"]
-    assert [row["status"] for row in rows] == ["error", "error"]
+    assert [row["status"] for row in rows] == ["error"] * 3
     assert all("is not a JSON" in row["error"] for row in rows), rows
     fixed = cli.run(tmp_path / "fixed", "--json", tmp_path / "fixed.json")
     assert fixed.returncode == 0, fixed.stdout + fixed.stderr
-    assert _report(tmp_path / "fixed.json")["summary"]["passed"] == 2
+    assert _report(tmp_path / "fixed.json")["summary"]["passed"] == 3
     assert cli.run(tmp_path / "markers", "--json", tmp_path / "markers.json").returncode == 2
     assert [row["status"] for row in _report(tmp_path / "markers.json")["files"]] == [
-        "error", "error"]
+        "error"] * 3
 
 
 def test_a_cone_named_twice_in_the_stored_expectation_is_an_error_that_can_be_repaired(
