@@ -721,11 +721,22 @@ class _Worker:
 
     def __init__(self, command, env):
         read_fd, write_fd = os.pipe()
-        self.log = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the process
-        self.proc = subprocess.Popen(
-            [*command, "--result-fd", str(write_fd)], stdin=subprocess.PIPE, stdout=self.log,
-            stderr=subprocess.STDOUT, pass_fds=(write_fd,), env=env, cwd=ROOT)
-        os.close(write_fd)
+        try:
+            self.log = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the process
+            try:
+                self.proc = subprocess.Popen(
+                    [*command, "--result-fd", str(write_fd)], stdin=subprocess.PIPE,
+                    stdout=self.log, stderr=subprocess.STDOUT, pass_fds=(write_fd,), env=env,
+                    cwd=ROOT)
+            except BaseException:
+                self.log.close()
+                raise
+        except BaseException:
+            # Out of file descriptors or processes: the run goes on with the workers it has.
+            os.close(read_fd)
+            raise
+        finally:
+            os.close(write_fd)
         self.fd = read_fd
         self.buffer = b""
         self.ready = False
@@ -793,10 +804,28 @@ class _Pool:
         workers: list[_Worker] = []
         failed_starts = 0  # since a process last became ready
 
-        def start():
-            worker = _Worker(self.command, self.env)
+        def give_up(why):
+            while tasks:
+                task = tasks.popleft()
+                done(task["index"], report.error_row(
+                    task["display"], f"could not start a checker process ({why})"))
+
+        def start() -> bool:
+            try:
+                worker = _Worker(self.command, self.env)
+            except OSError as exc:
+                # Too many open files or processes (a --jobs beyond the limits): fewer
+                # processes check the files; with none left, no file can be checked.
+                why = f"{exc.strerror or exc}"
+                if not workers:
+                    give_up(why)
+                else:
+                    report.say(sys.stderr, f"{_prog()}: note: checking with {len(workers)} "
+                               f"processes, not {self.jobs}: another could not start ({why})\n")
+                return False
             selector.register(worker.fd, selectors.EVENT_READ, worker)
             workers.append(worker)
+            return True
 
         def feed(worker):
             if tasks:
@@ -826,16 +855,14 @@ class _Pool:
                 # and no working process is left to take the files: nor will the next one
                 # come up, and restarting for ever would never end the run.
                 if failed_starts >= 2 and not any(w.ready for w in workers):
-                    while tasks:
-                        task = tasks.popleft()
-                        done(task["index"], report.error_row(
-                            task["display"], f"could not start a checker process ({why})"))
+                    give_up(why)
             if tasks and len(workers) < self.jobs:
                 start()
 
         try:
             for _ in range(min(self.jobs, len(tasks))):
-                start()
+                if not start():
+                    break
             while workers:
                 for key, _ in selector.select(timeout=self._wait(workers)):
                     worker = key.data

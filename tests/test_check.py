@@ -565,6 +565,29 @@ def test_a_checker_process_that_hangs_while_starting_is_bounded(cli, files, tmp_
             "could not start a checker process (it did not start within 30 s; killed)"] * 2
 
 
+def test_more_jobs_than_the_open_files_limit_allows_check_with_fewer_processes(
+        cli, files, tmp_path):
+    """Each checker process takes three file descriptors here: at a low limit, a --jobs that
+    cannot all start runs with the processes that could, saying so (it crashed the run)."""
+    import resource
+
+    folder, _ = files
+    many = tmp_path / "many"
+    many.mkdir()
+    for i in range(12):
+        shutil.copy(folder / "good.blend", many / f"s{i:02d}.blend")
+
+    def few_open_files():
+        resource.setrlimit(resource.RLIMIT_NOFILE, (24, 24))
+
+    result = subprocess.run([*cli.check, str(many), "--jobs", "12", "--json",
+                             str(tmp_path / "r.json")], cwd=ROOT, capture_output=True,
+                            text=True, timeout=TIMEOUT, preexec_fn=few_open_files)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert _report(tmp_path / "r.json")["summary"]["passed"] == 12
+    assert "processes, not 12: another could not start (Too many open files)" in result.stderr
+
+
 def test_sample_scenes_pass():
     """The README's main job: the checker over sample_scenes/ (written by bpy 4.5)."""
     cli = _invocation("python")
