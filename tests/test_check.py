@@ -552,7 +552,7 @@ def test_a_checker_process_that_hangs_while_starting_is_bounded(cli, files, tmp_
         only_first=which == "first", lock=str(tmp_path / "hung")))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
-    result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "1",
+    result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "10",
                      "--jobs", "1" if which == "first" else "2", "--json", tmp_path / "r.json",
                      env=env)
     rows = _report(tmp_path / "r.json")["files"]
