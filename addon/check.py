@@ -721,22 +721,22 @@ class _Worker:
 
     def __init__(self, command, env):
         read_fd, write_fd = os.pipe()
+        log = None
         try:
-            self.log = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the process
-            try:
-                self.proc = subprocess.Popen(
-                    [*command, "--result-fd", str(write_fd)], stdin=subprocess.PIPE,
-                    stdout=self.log, stderr=subprocess.STDOUT, pass_fds=(write_fd,), env=env,
-                    cwd=ROOT)
-            except BaseException:
-                self.log.close()
-                raise
+            log = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the process
+            self.proc = subprocess.Popen(
+                [*command, "--result-fd", str(write_fd)], stdin=subprocess.PIPE, stdout=log,
+                stderr=subprocess.STDOUT, pass_fds=(write_fd,), env=env, cwd=ROOT)
         except BaseException:
-            # Out of file descriptors or processes: the run goes on with the workers it has.
+            # Out of file descriptors or processes: the run goes on with the workers it has
+            # (see _Pool.run), so this one must leave nothing open.
             os.close(read_fd)
+            if log is not None:
+                log.close()
             raise
         finally:
             os.close(write_fd)
+        self.log = log
         self.fd = read_fd
         self.buffer = b""
         self.ready = False
