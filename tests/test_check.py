@@ -448,6 +448,10 @@ def test_merge_takes_a_malformed_report_as_one_error_row(tmp_path):
         "bad_mismatch": json.dumps([_plain_row("b.blend", status="fail", mismatches=[{}])]),
         "text_count": json.dumps([_plain_row("c.blend", hits="2")]),
         "nan": json.dumps([_plain_row("d.blend", max_deviation=float("nan"))]),
+        # A row saying both: json.load would keep the last one, a pass.
+        "two_statuses": json.dumps([_plain_row("e.blend", status="error")])[:-2]
+        + ', "status": "pass"}]',
+        "too_deep": "[" * 100000,
     }
     for name, files in malformed.items():
         (tmp_path / f"{name}.json").write_text(f'{{"files": {files}}}')
@@ -512,10 +516,76 @@ def test_a_timeout_of_inf_or_a_huge_one_is_no_limit(cli, files, tmp_path):
 def test_each_file_over_the_timeout_is_an_error_and_the_run_goes_on(cli, files, tmp_path):
     folder, _ = files
     result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "0.001",
-                     "--jobs", "1", "--json", tmp_path / "r.json")
+                     "--jobs", "1", "--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml")
     assert result.returncode == 2
     rows = _report(tmp_path / "r.json")["files"]
     assert all("timed out after 0.001 s" in row["error"] for row in rows), rows
+    # Each took the time until it was killed, not none.
+    suite = ET.parse(tmp_path / "r.xml").getroot()
+    assert [float(case.get("time")) >= 0.001 for case in suite.iter("testcase")] == [True] * 2
+
+
+# A site hook (sitecustomize on PYTHONPATH, as studios put on a network share) that hangs
+# before a checker process reports ready; the checker itself (no --worker) is left alone. Both
+# Blenders honour PYTHONPATH. With "first", only the first checker process to start hangs.
+HANGING_SITECUSTOMIZE = """\
+import os, sys, time
+if "--worker" in sys.argv:
+    try:
+        if {only_first}:
+            os.close(os.open({lock!r}, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        time.sleep(3600)
+    except FileExistsError:
+        pass
+"""
+
+
+@pytest.mark.parametrize("which", ["first", "every"])
+def test_a_checker_process_that_hangs_while_starting_is_bounded(cli, files, tmp_path, which):
+    """A process stuck before it takes a file holds none: it is killed after the start-up
+    bound (--timeout, but never under 30 s) and another one is started; when starts keep
+    failing, the files are error rows saying so, and the run ends."""
+    folder, _ = files
+    hook = tmp_path / "site"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(HANGING_SITECUSTOMIZE.format(
+        only_first=which == "first", lock=str(tmp_path / "hung")))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "10",
+                     "--jobs", "1" if which == "first" else "2", "--json", tmp_path / "r.json",
+                     env=env)
+    rows = _report(tmp_path / "r.json")["files"]
+    if which == "first":
+        assert result.returncode == 0, result.stdout + result.stderr
+        assert [row["status"] for row in rows] == ["pass", "pass"]
+    else:
+        assert result.returncode == 2, result.stdout + result.stderr
+        assert [row["error"] for row in rows] == [
+            "could not start a checker process (it did not start within 30 s; killed)"] * 2
+
+
+def test_more_jobs_than_the_open_files_limit_allows_check_with_fewer_processes(
+        cli, files, tmp_path):
+    """Each checker process takes three file descriptors here: at a low limit, a --jobs that
+    cannot all start runs with the processes that could, saying so (it crashed the run)."""
+    import resource
+
+    folder, _ = files
+    many = tmp_path / "many"
+    many.mkdir()
+    for i in range(12):
+        shutil.copy(folder / "good.blend", many / f"s{i:02d}.blend")
+
+    def few_open_files():
+        resource.setrlimit(resource.RLIMIT_NOFILE, (24, 24))
+
+    result = subprocess.run([*cli.check, str(many), "--jobs", "12", "--json",
+                             str(tmp_path / "r.json")], cwd=ROOT, capture_output=True,
+                            text=True, timeout=TIMEOUT, preexec_fn=few_open_files)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert _report(tmp_path / "r.json")["summary"]["passed"] == 12
+    assert "processes, not 12: another could not start (Too many open files)" in result.stderr
 
 
 def test_sample_scenes_pass():
@@ -684,6 +754,10 @@ source, target = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sy
 bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
 if target.endswith("group.blend"):
     bpy.context.scene["cone_hits_expected"] = {"Cone": 6, "Spot": 2}  # a dict, not JSON text
+elif target.endswith("deep.blend"):  # too deep for json.loads
+    bpy.context.scene["cone_hits_expected"] = "[" * 100000
+elif target.endswith("twice.blend"):  # the right count last: taking it would pass
+    bpy.context.scene["cone_hits_expected"] = '{"Cone": 5, "Spot": 2, "Cone": 6}'
 else:
     bpy.context.scene["cone_hits_expected"] = '{"Cone": "six"}'
 bpy.ops.wm.save_as_mainfile(filepath=target)
@@ -700,21 +774,40 @@ def test_write_expectations_repairs_an_unreadable_stored_expectation(cli, files,
     setter.write_text(EXPECTATION_SETTER)
     scenes = tmp_path / "scenes"
     scenes.mkdir()
-    for name in ("group.blend", "text.blend"):
+    for name in ("deep.blend", "group.blend", "text.blend"):
         made = cli.run_script(str(setter), str(folder / "good.blend"), str(scenes / name))
         assert made.returncode == 0, made.stdout + made.stderr
     result = cli.run(scenes, "--write-expectations", "--output-dir", tmp_path / "fixed",
                      "--save-markers", tmp_path / "markers", "--json", tmp_path / "r.json")
     assert result.returncode == 2, result.stdout + result.stderr
     rows = _report(tmp_path / "r.json")["files"]
-    assert [row["status"] for row in rows] == ["error", "error"]
+    assert [row["status"] for row in rows] == ["error"] * 3
     assert all("is not a JSON" in row["error"] for row in rows), rows
     fixed = cli.run(tmp_path / "fixed", "--json", tmp_path / "fixed.json")
     assert fixed.returncode == 0, fixed.stdout + fixed.stderr
-    assert _report(tmp_path / "fixed.json")["summary"]["passed"] == 2
+    assert _report(tmp_path / "fixed.json")["summary"]["passed"] == 3
     assert cli.run(tmp_path / "markers", "--json", tmp_path / "markers.json").returncode == 2
     assert [row["status"] for row in _report(tmp_path / "markers.json")["files"]] == [
-        "error", "error"]
+        "error"] * 3
+
+
+def test_a_cone_named_twice_in_the_stored_expectation_is_an_error_that_can_be_repaired(
+        cli, files, tmp_path):
+    folder, _ = files
+    setter = tmp_path / "set_expectation.py"
+    setter.write_text(EXPECTATION_SETTER)
+    twice = tmp_path / "scenes" / "twice.blend"
+    twice.parent.mkdir()
+    made = cli.run_script(str(setter), str(folder / "good.blend"), str(twice))
+    assert made.returncode == 0, made.stdout + made.stderr
+    result = cli.run(twice, "--write-expectations", "--output-dir", tmp_path / "fixed",
+                     "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert row["status"] == "error"
+    assert row["error"] == "scene['cone_hits_expected'] gives the cone 'Cone' twice (5 and 6)"
+    fixed = cli.run(tmp_path / "fixed", "--json", tmp_path / "fixed.json")
+    assert fixed.returncode == 0, fixed.stdout + fixed.stderr
 
 
 def test_odd_file_names_are_reported_and_printed_without_an_error(cli, files, tmp_path):
