@@ -98,6 +98,9 @@ PROGRESS_FROM = 5
 MAX_LINES_LISTED = 10
 # How much of a dead checker process's output goes into its file's error reason.
 LOG_LINES, LOG_CHARS = 3, 400
+# Bytes read from the end of a dead process's log for those lines: a file that made Blender
+# print gigabytes must not be read into memory whole.
+LOG_TAIL = 1 << 16
 # Seconds a file may take (--timeout): a file that hangs Blender must not stall a run forever.
 DEFAULT_TIMEOUT = 600.0
 # Seconds a checker process may take to start (import bpy or start Blender, register the
@@ -763,7 +766,8 @@ class _Worker:
     def death(self) -> str:
         """Why the process ended, with the last lines it printed (on one line)."""
         code = self.proc.wait()
-        self.log.seek(0)
+        size = self.log.seek(0, os.SEEK_END)
+        self.log.seek(max(0, size - LOG_TAIL))
         lines = [" ".join(line.split()) for line in
                  self.log.read().decode(errors="replace").splitlines() if line.strip()]
         self.log.close()

@@ -565,6 +565,37 @@ def test_a_checker_process_that_hangs_while_starting_is_bounded(cli, files, tmp_
             "could not start a checker process (it did not start within 30 s; killed)"] * 2
 
 
+# A site hook that makes every checker process print a lot and then die before it is ready.
+DYING_SITECUSTOMIZE = """\
+import os, sys
+if "--worker" in sys.argv:
+    for _ in range(1000):
+        sys.stdout.write("noise " * 100 + "\\n")
+    sys.stdout.write("the last words\\n")
+    sys.stdout.flush()
+    os._exit(3)
+"""
+
+
+def test_a_checker_process_that_dies_at_start_is_named_by_the_end_of_what_it_printed(
+        cli, files, tmp_path):
+    """Only the end of a dead process's log is read (600 kB here): its last line still names
+    why it died."""
+    folder, _ = files
+    hook = tmp_path / "site"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(DYING_SITECUSTOMIZE)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    result = cli.run(folder / "good.blend", "--jobs", "1", "--json", tmp_path / "r.json",
+                     env=env)
+    assert result.returncode == 2, result.stdout + result.stderr
+    (row,) = _report(tmp_path / "r.json")["files"]
+    assert row["error"].startswith("could not start a checker process (exit code 3; it last "
+                                   "printed: noise"), row["error"]
+    assert row["error"].endswith("noise | the last words)"), row["error"]
+
+
 def test_more_jobs_than_the_open_files_limit_allows_check_with_fewer_processes(
         cli, files, tmp_path):
     """Each checker process takes three file descriptors here: at a low limit, a --jobs that
