@@ -718,6 +718,29 @@ def _worker_command(options: dict) -> tuple[list[str], dict]:
     return [*command, "--worker", json.dumps(options)], env
 
 
+def _dying_with_this_process():
+    """A preexec_fn binding a checker process to this one with Linux's parent-death signal:
+    a checker killed outright (SIGKILL, the OOM killer) would leave processes hanging on a
+    file or at start-up. Set between fork and exec, it covers a hang before any of our code
+    runs in the new process. None where there is no prctl (not Linux)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def bind():
+        prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # this process died before the call: nothing would tell
+            os._exit(1)
+
+    return bind
+
+
 class _Worker:
     """One checker process: tasks go in as JSON lines on its stdin, results come back as JSON
     lines on a pipe of their own (Blender prints to stdout, which goes to a log)."""
@@ -729,7 +752,8 @@ class _Worker:
             log = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the process
             self.proc = subprocess.Popen(
                 [*command, "--result-fd", str(write_fd)], stdin=subprocess.PIPE, stdout=log,
-                stderr=subprocess.STDOUT, pass_fds=(write_fd,), env=env, cwd=ROOT)
+                stderr=subprocess.STDOUT, pass_fds=(write_fd,), env=env, cwd=ROOT,
+                preexec_fn=_dying_with_this_process())
         except BaseException:
             # Out of file descriptors or processes: the run goes on with the workers it has
             # (see _Pool.run), so this one must leave nothing open.

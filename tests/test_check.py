@@ -14,6 +14,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -683,6 +684,60 @@ def test_a_run_killed_outright_leaves_no_earlier_runs_reports(cli, files, tmp_pa
     merged = cli.run("merge", tmp_path / "r.json", tmp_path / "r.json", "--json",
                      tmp_path / "m.json")
     assert merged.returncode == 2
+
+
+# A site hook that makes each checker process leave its pid in a folder and hang at start.
+HANGING_WITH_PID = """\
+import os, sys, time
+if "--worker" in sys.argv:
+    open(os.path.join({folder!r}, str(os.getpid())), "w").close()
+    time.sleep(3600)
+"""
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (nobody reaps it in some containers) has ended
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux's parent-death signal")
+def test_a_run_killed_outright_leaves_no_checker_process_behind(cli, files, tmp_path):
+    """Killed outright, the checker cannot stop its processes: they die with it (Linux's
+    parent-death signal), even those hanging before any of our code ran in them."""
+    folder, _ = files
+    hook, pids = tmp_path / "site", tmp_path / "pids"
+    hook.mkdir()
+    pids.mkdir()
+    (hook / "sitecustomize.py").write_text(HANGING_WITH_PID.format(folder=str(pids)))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    proc = subprocess.Popen([*cli.check, str(folder / "good.blend"), str(folder / "empty.blend"),
+                             "--jobs", "2"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    started = []
+    try:
+        deadline = time.monotonic() + TIMEOUT
+        while len(started) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.1)
+            started = [int(name) for name in os.listdir(pids)]
+        assert len(started) == 2, "the checker processes did not start"
+        proc.kill()  # the checker alone, not its process group
+        proc.wait(timeout=TIMEOUT)
+        deadline = time.monotonic() + 30
+        while any(map(_alive, started)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(map(_alive, started))
+    finally:
+        proc.kill()
+        for pid in filter(_alive, started):
+            os.kill(pid, signal.SIGKILL)
 
 
 def test_help_and_usage_errors(cli):
