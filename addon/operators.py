@@ -129,6 +129,9 @@ class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
             # In edit mode only the selected edges of the edited meshes are lines.
             hint = ("select edges of the meshes in Edit Mode" if context.mode == "EDIT_MESH"
                     else "select meshes with edges")
+            if not others:
+                # Two mesh cones alone: their edges are cones' edges, which are no lines.
+                hint = f"every selected object is a cone: {hint}"
             self.report({"ERROR"}, f"No line among the selected objects ({hint}, or empties)"
                         f"{_skipped_text(skipped, bad)}")
             return {"CANCELLED"}

@@ -337,6 +337,10 @@ def test_only_unusable_cones_is_an_error_naming_them():
 def test_no_line_is_an_error_that_changes_nothing():
     scenes.select(scenes.add_cone())
     assert_cancelled_without_change("No line among the selected objects")
+    # A cone's own edges are no lines: the error says why two mesh cones make none.
+    scenes.select(scenes.add_cone("A"), scenes.add_cone("B", location=(3, 0, 0)))
+    assert_cancelled_without_change(r"No line among the selected objects \(every selected "
+                                    r"object is a cone: select meshes with edges, or empties\)$")
 
 
 def test_only_zero_length_edges_is_a_no_line_error_with_the_count():
