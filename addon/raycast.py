@@ -63,9 +63,14 @@ the gap band, so the polygon may honestly hit or miss), when either reports TANG
 the surface is ill-defined; SEGMENT results are thus never compared, only counted as grazing),
 when a hit lies within the noise band of a finite end of the line's range (an edge ending on
 the surface), when such an end lies in the gap band itself (an edge of a dense mesh may lie
-wholly in it, crossing the polygon but neither cone), or when the line passes an open cone's
+wholly in it, crossing the polygon but neither cone), when the line passes an open cone's
 open end within the rim's facet band (there the true surface can be crossed just past the rim
-and the polygon just before it).
+and the polygon just before it), or when it passes within the noise band (16 times the noise
+above, as a length) of the apex, or lies that close to a cap plane (or an open end's plane)
+across the disk: there the gap is zero and the polygon's 32-bit vertices alone decide, so a line
+built through the apex or in a cap plane, a hair off it once stored in 32 bits, may clip the
+true cone in a chord of ulps, or cross it twice near the rim, where the polygon is missed (or
+the other way round).
 Everything else must agree: equal counts are paired in order and each pair must be within its
 tolerance; unequal counts are matched nearest-first within tolerance and the rest are unmatched
 on their side.
@@ -362,6 +367,12 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     deviations, tolerances = [[] for _ in results], [[] for _ in results]
     rim = _through_open_rim(cone, sides, o, d, lo, hi)
     end_in_gap = _end_in_gap(cone, sides, o, d, lo, hi)
+    # The facet gap vanishes at the apex and in the cap planes, where the polygon and the cone
+    # meet; there the polygon's 32-bit vertices alone decide (as a line a hair off a shared
+    # vertex does), so lines that pass that close are grazing too.
+    feature_band = noise_len / COS_FLOOR
+    at_apex = _near_apex(cone, o, d, lo, hi, feature_band)
+    in_cap = _in_cap_plane(cone, o, d, lo, hi, feature_band)
     busy = (a_count > 0) | (ray.count > 0) | (outer.count > 0) | (inner.count > 0)
     for i in np.flatnonzero(busy):
         g = group[i]
@@ -376,12 +387,18 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
         near_end = any(abs(t - e) <= band for t in (*t_out, *tr) for e in ends)
         if (outer.kind[i] in (Kind.TANGENT, Kind.SEGMENT, Kind.INVALID)
                 or inner.kind[i] in (Kind.TANGENT, Kind.SEGMENT)
-                or len(t_out) != len(t_in) or near_end or rim[i] or end_in_gap[i]):
+                or len(t_out) != len(t_in) or near_end or rim[i] or end_in_gap[i]
+                or at_apex[i] or in_cap[i]):
             result.grazing += 1
             continue
         gap = np.abs(t_out - t_in)
         cos_inc = np.abs(nr @ d[i]) / (np.linalg.norm(nr, axis=1) * length[i])
-        noise = noise_len / (length[i] * np.maximum(cos_inc, COS_FLOOR))
+        # The floor stands for the facet gap, which covers lines turning tangent to the side;
+        # a cap has no gap, so there a shallow line's noise (a height) is noise / cos along it.
+        on_cap = np.abs(nr @ cone.axis) >= (1 - 1e-6) * np.linalg.norm(nr, axis=1)
+        with np.errstate(divide="ignore"):
+            noise = noise_len / (length[i] * np.maximum(cos_inc, np.where(on_cap, 0.0,
+                                                                          COS_FLOOR)))
         pr = o[i] + tr[:, None] * d[i]
 
         def pair(j, k, pa=pa, pr=pr, ta=ta, t_out=t_out, gap=gap, noise=noise, i=i):
@@ -452,6 +469,48 @@ def _end_in_gap(cone: Cone, sides: int, o, d, lo, hi) -> np.ndarray:
         radius = h * cone.slope
         found |= (finite & (h >= cone.h_min) & (h <= cone.height)
                   & (rho >= radius * cos_n * (1 - 1e-6)) & (rho <= radius * (1 + 1e-6)))
+    return found
+
+
+def _near_apex(cone: Cone, o, d, lo, hi, band: float) -> np.ndarray:
+    """Lines passing within band (a length) of the apex of a cone that has one (h_min 0).
+
+    Every side face meets there and the faceting gap is zero: a line through the apex, as its
+    32-bit copy passes a hair to one side, clips the true cone in a chord of ulps or misses it,
+    while the raycast hits the shared vertex once, twice or not at all.
+    """
+    if cone.h_min > 0:
+        return np.zeros(len(o), dtype=bool)
+    w = o - cone.vertex
+    with np.errstate(all="ignore"):
+        t = np.clip(-np.einsum("ij,ij->i", w, d) / np.einsum("ij,ij->i", d, d), lo, hi)
+        return np.linalg.norm(w + t[:, None] * d, axis=1) <= band
+
+
+def _in_cap_plane(cone: Cone, o, d, lo, hi, band: float) -> np.ndarray:
+    """Lines within band (a length) of a cap plane (or an open end's plane) across its disk.
+
+    Such a line, made in the plane and stored in 32 bits, runs a hair above or below it: the
+    true cone is then missed or crossed twice near the rim, and the polygon's cap, itself flat
+    only to its vertices' ulps, independently so. Over the stretch of the line within the
+    disk's radius (padded by band) its height is linear, so both ends of it must be in band.
+    """
+    found = np.zeros(len(o), dtype=bool)
+    w = o - cone.vertex
+    g0, g1 = w @ cone.axis, d @ cone.axis
+    w_p, d_p = w - np.outer(g0, cone.axis), d - np.outer(g1, cone.axis)
+    qa = np.einsum("ij,ij->i", d_p, d_p)
+    qb = np.einsum("ij,ij->i", w_p, d_p)
+    for plane in (cone.height, cone.h_min):
+        if plane <= 0 or not math.isfinite(plane):
+            continue
+        radius = plane * cone.slope * (1 + 1e-6) + band
+        with np.errstate(all="ignore"):
+            root = np.sqrt(qb**2 - qa * (np.einsum("ij,ij->i", w_p, w_p) - radius**2))
+            first = np.maximum((-qb - root) / qa, lo)
+            last = np.minimum((-qb + root) / qa, hi)
+            found |= ((first <= last) & (np.abs(g0 + first * g1 - plane) <= band)
+                      & (np.abs(g0 + last * g1 - plane) <= band))
     return found
 
 

@@ -280,6 +280,55 @@ def test_an_edge_lying_wholly_in_the_facet_gap_is_grazing(mesh_cone):
     assert result.ok and result.grazing == 1
 
 
+@pytest.mark.parametrize("sides", [8, 32])
+def test_lines_through_the_apex_a_hair_off_it_are_grazing(mesh_cone, sides):
+    # Lines built through the apex as 32-bit storage leaves them, some 1e-7 to one side: the
+    # true cone is clipped in a chord of ulps (two hits 1e-8 apart) or just missed, while the
+    # raycast hits the vertex shared by every side face once or not at all (random scenes
+    # failed so, for mesh cones, spots and cone empties alike).
+    _, caster = mesh_cone(sides)
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(100, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    origins = np.array([0.0, 0.0, 1.0]) + rng.normal(size=(100, 3)) * 1e-7 - 1.5 * d
+    line, points = analytic(BLENDER_CONE, origins, 3 * d, 0.0, 1.0)
+    ray = caster.cast(origins, 3 * d, 0.0, 1.0)
+    result = raycast.compare(BLENDER_CONE, sides, origins, 3 * d, 0.0, 1.0, line, points, ray)
+    assert result.ok, result.mismatches[:3]
+    assert result.grazing > 10
+
+
+def test_lines_in_the_base_plane_a_hair_off_it_are_grazing(mesh_cone):
+    # Segments across the base disk, 1e-7 above or below its plane and tilted by 1e-8: the
+    # true cone is crossed twice near the rim or missed, the polygon's cap independently so.
+    _, caster = mesh_cone(8)
+    rng = np.random.default_rng(2)
+    centres = np.column_stack([rng.uniform(-0.5, 0.5, (100, 2)), -1 + rng.normal(size=100) * 1e-7])
+    d = np.column_stack([rng.normal(size=(100, 2)), rng.normal(size=100) * 1e-8])
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    origins = centres - 2 * d
+    line, points = analytic(BLENDER_CONE, origins, 4 * d, 0.0, 1.0)
+    ray = caster.cast(origins, 4 * d, 0.0, 1.0)
+    result = raycast.compare(BLENDER_CONE, 8, origins, 4 * d, 0.0, 1.0, line, points, ray)
+    assert result.ok, result.mismatches[:3]
+    assert result.grazing > 10
+
+
+def test_a_cap_crossed_at_a_shallow_angle_has_its_noise_along_the_line(mesh_cone):
+    # Crossing the base plane inside the disk at 1e-4 to 1e-3 rad, too steep to lie in it: the
+    # cap's ulps of height are ulps / angle along the line, past the side's incidence floor.
+    _, caster = mesh_cone(8)
+    rng = np.random.default_rng(3)
+    tilt = 10 ** rng.uniform(-4, -3, 200)
+    phi = rng.uniform(0, 2 * np.pi, 200)
+    d = np.column_stack([np.cos(phi), np.sin(phi), tilt])
+    crossing = np.column_stack([rng.uniform(-0.3, 0.3, (200, 2)), np.full(200, -1.0)])
+    origins = crossing - 2 * d
+    result = compared(caster, 8, origins, d, *analytic(BLENDER_CONE, origins, d))
+    assert result.ok, result.mismatches[:3]
+    assert result.matched > 300
+
+
 def test_cap_hits_have_only_float_noise_as_tolerance(mesh_cone):
     _, caster = mesh_cone(8)
     origins, directions = np.array([[0.1, 0.2, -3.0]]), np.array([[0.0, 0.0, 1.0]])
