@@ -66,11 +66,13 @@ the surface), when such an end lies in the gap band itself (an edge of a dense m
 wholly in it, crossing the polygon but neither cone), when the line passes an open cone's
 open end within the rim's facet band (there the true surface can be crossed just past the rim
 and the polygon just before it), or when it passes within the noise band (16 times the noise
-above, as a length) of the apex, or lies that close to a cap plane (or an open end's plane)
-across the disk: there the gap is zero and the polygon's 32-bit vertices alone decide, so a line
-built through the apex or in a cap plane, a hair off it once stored in 32 bits, may clip the
-true cone in a chord of ulps, or cross it twice near the rim, where the polygon is missed (or
-the other way round).
+above, as a length) of the apex, lies that close to a cap plane (or an open end's plane)
+across the disk, or passes that close outside the true surface (it crosses the cone grown by
+that band, but not the true one): there the gap is zero (at the apex, on the caps, along the
+polygon's edges, which lie on the true cone) and the polygon's 32-bit vertices alone decide, so
+a line built through the apex, in a cap plane or tangent, a hair off it once stored in 32 bits,
+may clip the true cone in a chord of ulps, cross it twice near the rim or just miss it, where
+the polygon is missed or touched at an edge.
 Everything else must agree: equal counts are paired in order and each pair must be within its
 tolerance; unequal counts are matched nearest-first within tolerance and the rest are unmatched
 on their side.
@@ -373,6 +375,7 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     feature_band = noise_len / COS_FLOOR
     at_apex = _near_apex(cone, o, d, lo, hi, feature_band)
     in_cap = _in_cap_plane(cone, o, d, lo, hi, feature_band)
+    grown = intersect(_grown_cone(cone, feature_band), o, d, lo, hi)
     busy = (a_count > 0) | (ray.count > 0) | (outer.count > 0) | (inner.count > 0)
     for i in np.flatnonzero(busy):
         g = group[i]
@@ -388,7 +391,7 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
         if (outer.kind[i] in (Kind.TANGENT, Kind.SEGMENT, Kind.INVALID)
                 or inner.kind[i] in (Kind.TANGENT, Kind.SEGMENT)
                 or len(t_out) != len(t_in) or near_end or rim[i] or end_in_gap[i]
-                or at_apex[i] or in_cap[i]):
+                or at_apex[i] or in_cap[i] or grown.count[i] != len(t_out)):
             result.grazing += 1
             continue
         gap = np.abs(t_out - t_in)
@@ -470,6 +473,19 @@ def _end_in_gap(cone: Cone, sides: int, o, d, lo, hi) -> np.ndarray:
         found |= (finite & (h >= cone.h_min) & (h <= cone.height)
                   & (rho >= radius * cos_n * (1 - 1e-6)) & (rho <= radius * (1 + 1e-6)))
     return found
+
+
+def _grown_cone(cone: Cone, band: float) -> Cone:
+    """The cone whose surface lies band (a length) outside cone's, side and caps.
+
+    The polygon's edges (the generators through ring vertices) and rim lie on the true cone,
+    where the gap is zero: a line that passes that close outside the true cone, as a tangent
+    line stored in 32 bits may, can touch such an edge. It crosses this cone, not the true one.
+    """
+    back = band / math.sin(cone.angle)
+    h_min = max(cone.h_min + back - band, 0.0) if cone.h_min > 0 else 0.0
+    return Cone(cone.vertex - back * cone.axis, cone.axis, cone.angle,
+                height=cone.height + back + band, h_min=h_min, capped=cone.capped)
 
 
 def _near_apex(cone: Cone, o, d, lo, hi, band: float) -> np.ndarray:

@@ -314,6 +314,21 @@ def test_lines_in_the_base_plane_a_hair_off_it_are_grazing(mesh_cone):
     assert result.grazing > 10
 
 
+@pytest.mark.parametrize("sides", [8, 32])
+def test_lines_tangent_a_hair_outside_along_a_polygon_edge_are_grazing(mesh_cone, sides):
+    # Tangent to the cone along the generator of ring vertex 0 (+Y), a side edge of the polygon
+    # lying on the true cone, 1e-9 to 1e-7 outside: the true cone is missed, the edge touched.
+    _, caster = mesh_cone(sides)
+    rng = np.random.default_rng(4)
+    z = rng.uniform(-0.8, 0.6, 100)
+    touch = np.column_stack([np.zeros(100), (1 - z) / 2 + 10 ** rng.uniform(-9, -7, 100), z])
+    d = np.array([1.0, 0.0, 0.0]) + rng.uniform(-0.3, 0.3, (100, 1)) * [0.0, 0.5, -1.0]
+    origins = touch - 2 * d
+    result = compared(caster, sides, origins, d, *analytic(BLENDER_CONE, origins, d))
+    assert result.ok, result.mismatches[:3]
+    assert result.grazing > 10
+
+
 def test_a_cap_crossed_at_a_shallow_angle_has_its_noise_along_the_line(mesh_cone):
     # Crossing the base plane inside the disk at 1e-4 to 1e-3 rad, too steep to lie in it: the
     # cap's ulps of height are ulps / angle along the line, past the side's incidence floor.
