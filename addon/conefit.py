@@ -176,22 +176,36 @@ def _fit_axis(v, c, axis, tol):
     return rings, apex
 
 
+def _axis(along, ring, radius):
+    """The axis from along (apex to base centre, or between the ring centres) and the normal of
+    the ring (the large one), weighted by how well each is known.
+
+    Both come from 32-bit vertices, with errors of a few ulps: along's direction is off by about
+    ulps / its length, the ring's normal by ulps / its radius. A flat cone's height is far below
+    its radius, and its along alone tilts the axis by that much more, and the cap with it: by
+    ulps times the slope at the rim (a cone of slope 150 missed its own cap by 25 ulps).
+    """
+    length = float(np.linalg.norm(along))
+    normal = np.linalg.svd(ring - ring.mean(axis=0), full_matrices=False)[2][-1]
+    normal = normal if normal @ along >= 0 else -normal
+    axis = length * along + radius**2 * normal  # along / length weighted by length**2
+    return axis / np.linalg.norm(axis)
+
+
 def _measure(v, rings, apex):
     """Cone parameters from ring centres and the apex, in float64."""
     centres = [v[rows].mean(axis=0) for rows in rings]
     if apex:
         vertex = v[apex[0]]
-        axis = centres[0] - vertex
-        height = float(np.linalg.norm(axis))
-        axis /= height
         radius = float(np.linalg.norm(v[rings[0]] - centres[0], axis=1).mean())
+        axis = _axis(centres[0] - vertex, v[rings[0]], radius)
+        height = float((centres[0] - vertex) @ axis)
         return vertex, axis, float(np.arctan2(radius, height)), height, 0.0, radius
     radii = [float(np.linalg.norm(v[rows] - ctr, axis=1).mean()) for rows, ctr in
              zip(rings, centres, strict=True)]
     big, small = (0, 1) if radii[0] > radii[1] else (1, 0)
-    towards_small = centres[small] - centres[big]
-    length = float(np.linalg.norm(towards_small))
-    towards_small /= length
+    towards_small = _axis(centres[small] - centres[big], v[rings[big]], radii[big])
+    length = float((centres[small] - centres[big]) @ towards_small)
     height = radii[big] * length / (radii[big] - radii[small])
     vertex = centres[big] + height * towards_small
     angle = float(np.arctan2(radii[big] - radii[small], length))

@@ -75,6 +75,29 @@ def test_every_add_cone_variant_fits_exactly_after_applied_transforms(n, radii, 
     np.testing.assert_allclose(fit.axis, -towards_small, atol=1e-6)
 
 
+@pytest.mark.parametrize("n, radii, depth, fill", [
+    (5, (1.516657188276003, 0.0), 0.010108724454641026, "NGON"),  # slope 150
+    (6, (12.228815491799319, 0.11351147379837531), 0.026161281172216815, "NGON"),  # slope 463
+    (113, (36.53513093197622, 0.0), 0.02058544557709133, "TRIFAN"),  # slope 1775
+])
+def test_a_flat_cone_keeps_its_rings_in_its_cap_planes(n, radii, depth, fill):
+    # From random scenes, stored as float32 as Blender stores them: the apex-to-centre direction
+    # of a cone far wider than high is off by ulps / height, which tilts the cap by ulps times
+    # the slope at the rim (25 ulps for the first); the rings' own plane is known to ulps.
+    verts, edges, faces = cone_mesh(n, *radii, depth, fill)
+    stored = verts.astype(np.float32).astype(np.float64)
+    fit = fit_cone(stored, edges, faces)
+    ulp = np.spacing(np.float32(np.abs(stored).max()))
+    heights = (stored - fit.vertex) @ fit.axis
+    rings = [heights[np.isclose(stored[:, 2], z) & (np.hypot(*stored[:, :2].T) > 0)]
+             for z in (-depth / 2, depth / 2)]
+    big = 0 if radii[0] > radii[1] else 1
+    assert np.abs(rings[big] - fit.height).max() <= 2 * ulp
+    if radii[1 - big] > 0:
+        assert np.abs(rings[1 - big] - fit.h_min).max() <= 2 * ulp
+    np.testing.assert_allclose(fit.axis, [0, 0, -1 if big == 0 else 1], atol=1e-7)
+
+
 def test_default_cone_has_blenders_apex_and_axis():
     fit = fit_cone(*cone_mesh())
     np.testing.assert_allclose(fit.vertex, [0, 0, 1], atol=1e-12)
