@@ -251,7 +251,9 @@ def proxy_polygons(cone: Cone, sides: int, height: float | None = None):
         verts = np.vstack([ring(top), cone.vertex[None, :]])
         polys = [(i, (i + 1) % sides, sides) for i in base]
     if cone.capped and math.isfinite(cone.height):
-        polys.append(tuple(base))
+        # Wound against the side faces (which run i -> i + 1 along this ring), so that every
+        # normal points out: Caster.cast tells entering from leaving by the normal's side.
+        polys.append(tuple(reversed(base)))
     return verts, polys
 
 

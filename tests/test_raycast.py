@@ -185,6 +185,18 @@ def test_proxy_caster_creates_no_datablocks():
     assert (len(bpy.data.meshes), len(bpy.data.objects)) == before
 
 
+def test_proxy_line_clipping_the_rim_has_both_hits():
+    # In through the side 0.005 from the rim, out through the base 0.005 further on: the cap
+    # must face out as the sides do, or its hit reads as the side's one again and is dropped
+    # (a cone empty failed so in a random scene).
+    caster = raycast.Caster.from_polygons(*raycast.proxy_polygons(BLENDER_CONE, 256))
+    d = np.array([-1.0, 0.0, -0.01])
+    t = hits_of(caster, np.array([0.995, 0.0, -1.0]) - 0.5 * d, d)
+    # (the base is crossed at 0.01 rad: its float32 ulps are 1e-6 along the line)
+    np.testing.assert_allclose(t, intersect(BLENDER_CONE, [0.995, 0.0, -1.0] - 0.5 * d, d).t[0],
+                               atol=1e-5)
+
+
 # --- The comparison ---------------------------------------------------------------------------
 
 
