@@ -526,6 +526,16 @@ def test_each_file_over_the_timeout_is_an_error_and_the_run_goes_on(cli, files, 
     assert [float(case.get("time")) >= 0.001 for case in suite.iter("testcase")] == [True] * 2
 
 
+def _with_site_hook(tmp_path, source):
+    """The environment for a checker whose processes run source as their sitecustomize (a site
+    hook on PYTHONPATH, which both Blenders honour)."""
+    hook = tmp_path / "site"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(source)
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
+
+
 # A site hook (sitecustomize on PYTHONPATH, as studios put on a network share) that hangs
 # before a checker process reports ready; the checker itself (no --worker) is left alone. Both
 # Blenders honour PYTHONPATH. With "first", only the first checker process to start hangs.
@@ -547,12 +557,8 @@ def test_a_checker_process_that_hangs_while_starting_is_bounded(cli, files, tmp_
     bound (--timeout, but never under 30 s) and another one is started; when starts keep
     failing, the files are error rows saying so, and the run ends."""
     folder, _ = files
-    hook = tmp_path / "site"
-    hook.mkdir()
-    (hook / "sitecustomize.py").write_text(HANGING_SITECUSTOMIZE.format(
+    env = _with_site_hook(tmp_path, HANGING_SITECUSTOMIZE.format(
         only_first=which == "first", lock=str(tmp_path / "hung")))
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
     result = cli.run(folder / "good.blend", folder / "empty.blend", "--timeout", "10",
                      "--jobs", "1" if which == "first" else "2", "--json", tmp_path / "r.json",
                      env=env)
@@ -583,11 +589,7 @@ def test_a_checker_process_that_dies_at_start_is_named_by_the_end_of_what_it_pri
     """Only the end of a dead process's log is read (600 kB here): its last line still names
     why it died."""
     folder, _ = files
-    hook = tmp_path / "site"
-    hook.mkdir()
-    (hook / "sitecustomize.py").write_text(DYING_SITECUSTOMIZE)
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    env = _with_site_hook(tmp_path, DYING_SITECUSTOMIZE)
     result = cli.run(folder / "good.blend", "--jobs", "1", "--json", tmp_path / "r.json",
                      env=env)
     assert result.returncode == 2, result.stdout + result.stderr
@@ -712,12 +714,9 @@ def test_a_run_killed_outright_leaves_no_checker_process_behind(cli, files, tmp_
     """Killed outright, the checker cannot stop its processes: they die with it (Linux's
     parent-death signal), even those hanging before any of our code ran in them."""
     folder, _ = files
-    hook, pids = tmp_path / "site", tmp_path / "pids"
-    hook.mkdir()
+    pids = tmp_path / "pids"
     pids.mkdir()
-    (hook / "sitecustomize.py").write_text(HANGING_WITH_PID.format(folder=str(pids)))
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    env = _with_site_hook(tmp_path, HANGING_WITH_PID.format(folder=str(pids)))
     proc = subprocess.Popen([*cli.check, str(folder / "good.blend"), str(folder / "empty.blend"),
                              "--jobs", "2"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
@@ -969,6 +968,16 @@ def test_the_reports_are_written_even_when_printing_fails(tmp_path, monkeypatch)
     ET.parse(tmp_path / "r.xml")
 
 
+def _header_then_close(process):
+    """Reads process's stdout up to the table's header (a Blender binary's banner comes first),
+    then closes it, as `| head` does; returns the header ("" if it never came)."""
+    line = process.stdout.readline()
+    while line and not line.startswith("file "):
+        line = process.stdout.readline()
+    process.stdout.close()
+    return line
+
+
 def test_a_reader_that_stops_early_costs_neither_the_check_nor_the_reports(cli, files, tmp_path):
     # `... | head -1`: the table's header is read, then the pipe is closed; every row is
     # printed after that (the first one needs a checker process), into a closed pipe.
@@ -977,10 +986,7 @@ def test_a_reader_that_stops_early_costs_neither_the_check_nor_the_reports(cli, 
     process = subprocess.Popen([*cli.check, *map(str, paths), "--json", str(tmp_path / "r.json")],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True)
-    line = process.stdout.readline()
-    while line and not line.startswith("file "):  # a Blender binary's banner comes first
-        line = process.stdout.readline()
-    process.stdout.close()
+    line = _header_then_close(process)
     stderr = process.communicate(timeout=TIMEOUT)[1]
     assert line.startswith("file ")
     assert "Traceback" not in stderr and "BrokenPipe" not in stderr, stderr
@@ -999,10 +1005,7 @@ def test_a_reader_of_stdout_and_stderr_that_stops_early_costs_nothing(cli, files
                                 "--jobs", "1", "--json", str(tmp_path / "r.json")],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                text=True)
-    line = process.stdout.readline()
-    while line and not line.startswith("file "):  # a Blender binary's banner comes first
-        line = process.stdout.readline()
-    process.stdout.close()
+    line = _header_then_close(process)
     process.wait(timeout=TIMEOUT)
     assert line.startswith("file ")
     report = _report(tmp_path / "r.json")
