@@ -38,12 +38,15 @@ a finite stretch starting on the sphere, which also moves far-away origins close
 before they are rounded to mathutils' 32-bit floats. Casting starts there; after every hit at
 distance d the next cast starts STEP (2^-21 of the mesh's coordinate size, a few float32 ulps)
 past it, from a fresh float64 origin on the line, with the remaining distance; t = t_start +
-d / |D|. Duplicates: a line through a shared edge or vertex is reported once per face there, at
-t values that differ by float32 noise (more for oblique hits on thin faces). Along a line a
-closed or convex mesh is alternately entered and left, so a hit whose face points the same way
-(sign of normal . direction) as the previous hit, within MERGE / |cos(incidence)| of it, is that
-hit again and is dropped. Genuinely distinct close hits (in and out at a rim, a corner cut
-off) face opposite ways and are kept however close they are.
+d / |D|. Duplicates: a line meets a face's plane once, so a face that reports a second hit on
+the same line is dropped (a long thin face's hits are noisy by far more than STEP along the
+line: restarted past one, the tree finds the same crossing again, even past the next one). A
+line through a shared edge or vertex is reported once per face there, at t values that differ
+by float32 noise (more for oblique hits on thin faces). Along a line a closed or convex mesh is
+alternately entered and left, so a hit whose face points the same way (sign of normal .
+direction) as the previous hit, within the two faces' noise (face_noise, at least MERGE) over
+|cos(incidence)| of it, is that hit again and is dropped. Genuinely distinct close hits (in and
+out at a rim, a corner cut off) face opposite ways and are kept however close they are.
 
 Tolerance and grazing. A mesh cone with n sides is an inscribed polygon: its surface lies
 between the true cone and the "inner" cone of slope tan(theta) cos(pi/n) (same apex, axis and
@@ -137,21 +140,24 @@ class RayHits:
 class Caster:
     """All hits of lines with one triangle mesh, in that mesh's own (object) space."""
 
-    def __init__(self, tree: BVHTree, vertices: np.ndarray):
+    def __init__(self, vertices, triangles):
         vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        triangles = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
         lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-        self.tree = tree
+        self.tree = BVHTree.FromPolygons(vertices.tolist(), triangles.tolist(),
+                                         all_triangles=True)
         self.centre = (lo + hi) / 2
         # Padded so that a hit on the sphere itself (a vertex on it) is still inside the stretch.
         radius = float(np.linalg.norm(vertices - self.centre, axis=1).max())
         self.size = radius + float(np.abs(self.centre).max())
         self.radius = radius + 4 * STEP * self.size
+        self.face_noise = face_noise(vertices, triangles)
 
     @classmethod
     def from_polygons(cls, vertices, polygons) -> Caster:
-        verts = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-        tree = BVHTree.FromPolygons([tuple(v) for v in verts], [tuple(p) for p in polygons])
-        return cls(tree, verts)
+        """Convex polygons (the proxies' quads and caps), fanned into triangles."""
+        tris = [(p[0], p[k], p[k + 1]) for p in polygons for k in range(1, len(p) - 1)]
+        return cls(vertices, tris)
 
     @classmethod
     def from_object(cls, obj, depsgraph) -> Caster:
@@ -168,10 +174,7 @@ class Caster:
             mesh.loop_triangles.foreach_get("vertices", tris)
         finally:
             evaluated.to_mesh_clear()
-        verts = verts.reshape(-1, 3)
-        tree = BVHTree.FromPolygons(verts.tolist(), tris.reshape(-1, 3).tolist(),
-                                    all_triangles=True)
-        return cls(tree, verts)
+        return cls(verts, tris)
 
     def cast(self, origins, directions, t_min=-math.inf, t_max=math.inf) -> RayHits:
         """All hits of X(t) = origins + t directions, t in [t_min, t_max] (object space)."""
@@ -196,22 +199,32 @@ class Caster:
         for i in np.flatnonzero(ok):
             size, t, end = length[i], first[i], last[i]
             unit = Vector(d[i] / size)
-            previous = None  # (t, n.u) of this line's last kept hit
+            previous = None  # (t, n.u, noise) of this line's last kept hit
+            seen = set()  # the faces that reported a hit on this line
             while t <= end:
-                loc, normal, _face, dist = ray_cast(Vector(o[i] + t * d[i]), unit, (end - t) * size)
+                loc, normal, face, dist = ray_cast(Vector(o[i] + t * d[i]), unit,
+                                                   (end - t) * size)
                 if loc is None:
                     break
                 t_hit = t + dist / size
                 t = t_hit + step / size
+                if face in seen:
+                    # A line meets a face's plane once: a restart within that face's noise
+                    # along the line (a long thin face's is far larger than the step) found
+                    # the same crossing again, possibly past a hit it was noisier than.
+                    continue
+                seen.add(face)
                 facing = normal.dot(unit)
+                noise = self.face_noise[face]
                 if previous is not None and (previous[1] > 0) == (facing > 0):
                     # A closed or convex mesh alternates entering and leaving along a line, so a
-                    # hit facing like the previous one within the noise band is that hit again,
-                    # reported by a neighbouring face at a shared edge or vertex.
+                    # hit facing like the previous one is that hit again, from a neighbour at a
+                    # shared edge or vertex, within the two reports' noise along the line.
                     cos_inc = max(min(abs(facing), abs(previous[1])), COS_FLOOR)
-                    if (t_hit - previous[0]) * size <= MERGE * self.size / cos_inc:
+                    band = max(MERGE, ULP * (noise + previous[2])) * self.size / cos_inc
+                    if (t_hit - previous[0]) * size <= band:
                         continue
-                previous = (t_hit, facing)
+                previous = (t_hit, facing, noise)
                 lines.append(i)
                 ts.append(t_hit)
                 normals.append(normal[:])
@@ -221,6 +234,22 @@ class Caster:
         return RayHits(line, np.array(ts, dtype=np.float64),
                        np.array(normals, dtype=np.float64).reshape(-1, 3), count, start,
                        ULP * self.size)
+
+
+def face_noise(vertices, triangles) -> np.ndarray:
+    """The float32 noise of a raycast hit on each triangle, in ulps of the mesh's size.
+
+    The 32-bit ray-triangle test loses accuracy on long thin faces, by up to about half their
+    aspect ratio in ulps (measured on Blender's cones; see compare_sources): 16 ulps plus the
+    longest edge squared over twice the area, which is n / (2 pi sin(theta)) for a cone's side.
+    """
+    corners = np.asarray(vertices, dtype=np.float64)[np.asarray(triangles, dtype=np.int64)]
+    edges = corners[:, [1, 2, 0]] - corners
+    longest = np.einsum("ijk,ijk->ij", edges, edges).max(axis=1)
+    twice_area = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # A degenerate face is never hit (the test's determinant is zero there).
+        return 16 + np.where(twice_area > 0, longest / twice_area, 0.0)
 
 
 def proxy_polygons(cone: Cone, sides: int, height: float | None = None):

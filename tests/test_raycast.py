@@ -502,3 +502,59 @@ def test_verify_casts_a_linked_cone_against_its_own_mesh_beside_a_local_namesake
         assert sorted((r.cone, r.sides, r.matched) for r in results) == [
             ("Cone", 32, 2), ("Cone [asset_lib.blend]", 64, 2)]
         assert all(r.ok for r in results)
+
+
+# --- Random-scene false alarms ------------------------------------------------------------------
+
+# A needle (half-angle 0.04 degrees, 218 sides): its side faces are 50,000 times longer than wide,
+# and a raycast hit on one is noisy by thousands of ulps along a line.
+NEEDLE = dict(vertices=218, radius1=0.03032187, depth=43.25146484, end_fill_type="TRIFAN")
+# A flat frustum (half-angle 84 degrees, 256 sides): near its small end the facet gap is a few ulps.
+FLAT_FRUSTUM = dict(vertices=256, radius1=4.0, radius2=0.03, depth=0.4, end_fill_type="TRIFAN")
+
+
+def side_lines(cone, n, seed, beta_exponents, inward=0.0):
+    """Lines through random points of the side (inward: that fraction of the radius inside),
+    turned from the generator there towards the outward normal by beta = 10**U(beta_exponents),
+    either way, with random lengths and origins along them."""
+    rng = np.random.default_rng(seed)
+    u, v, axis = cone.frame
+    phi = rng.uniform(0, 2 * np.pi, n)
+    around = np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
+    h = rng.uniform(max(cone.h_min, 0.05 * cone.height), cone.height, n)
+    p = cone.vertex + h[:, None] * axis + (h * cone.slope * (1 - inward))[:, None] * around
+    gen = axis + cone.slope * around
+    gen /= np.linalg.norm(gen, axis=1)[:, None]
+    normal = around * math.cos(cone.angle) - axis * math.sin(cone.angle)
+    beta = 10 ** rng.uniform(*beta_exponents, n) * rng.choice([-1, 1], n)
+    d = (np.cos(beta)[:, None] * gen + np.sin(beta)[:, None] * normal) * rng.uniform(0.3, 3, (n, 1))
+    return p - rng.uniform(-1, 1, (n, 1)) * d, d
+
+
+def read(obj):
+    from addon.cones import read_cone
+
+    return read_cone(obj, bpy.context.evaluated_depsgraph_get()).cone
+
+
+def test_a_face_is_crossed_once_however_noisy_its_hits(mesh_cone):
+    # The line of a random scene through a needle: restarted past a hit, the tree found the
+    # same long thin face again, 1e-2 further on (its noise along the line, 2^-12 of the
+    # mesh's size being the merge band): 4 hits where the line enters and leaves once.
+    obj, caster = mesh_cone(**NEEDLE)
+    t = hits_of(caster, (-0.0023024491, 0.0001350242, 9.4030389053),
+                (32.419867068, -36.227423748, 41.71297777))
+    exact = intersect(read(obj), (-0.0023024491, 0.0001350242, 9.4030389053),
+                      (32.419867068, -36.227423748, 41.71297777)).t[0]
+    assert len(t) == 2
+    # (each within the raycast's noise on such faces: 2e-4 along this line)
+    np.testing.assert_allclose(t, exact, atol=2e-4)
+    # Nor more than twice a closed convex mesh, for random lines through the needle or nearly
+    # along the flat frustum's side (where the same face was found twice 0.1 apart).
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(500, 3))
+    origins = np.column_stack([rng.normal(size=(500, 2)) * 0.005, rng.uniform(-20, 20, 500)])
+    assert caster.cast(origins - d, d).count.max() == 2
+    obj, caster = mesh_cone(**FLAT_FRUSTUM)
+    origins, d = side_lines(read(obj), 500, 2, (-7, -5), inward=1e-6)
+    assert caster.cast(origins, d).count.max() == 2
