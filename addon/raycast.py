@@ -75,7 +75,10 @@ that band, but not the true one): there the gap is zero (at the apex, on the cap
 polygon's edges, which lie on the true cone) and the polygon's 32-bit vertices alone decide, so
 a line built through the apex, in a cap plane or tangent, a hair off it once stored in 32 bits,
 may clip the true cone in a chord of ulps, cross it twice near the rim or just miss it, where
-the polygon is missed or touched at an edge.
+the polygon is missed or touched at an edge; or when it crosses the true cone but never gets
+that deep inside it (it misses the cone shrunk by that band): a generator stored in 32 bits,
+a hair inside from rim to rim, crosses the side at 1e-5 rad, where the polygon's faces, known
+to their noise, may be crossed anywhere along the line or not at all.
 Everything else must agree: equal counts are paired in order and each pair must be within its
 tolerance; unequal counts are matched nearest-first within tolerance and the rest are unmatched
 on their side.
@@ -407,6 +410,9 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     at_apex = _near_apex(cone, o, d, lo, hi, feature_band)
     in_cap = _in_cap_plane(cone, o, d, lo, hi, feature_band)
     grown = intersect(_grown_cone(cone, feature_band), o, d, lo, hi)
+    shrunk = _shrunk_cone(cone, feature_band)
+    deep = (np.zeros(n, dtype=np.int64) if shrunk is None
+            else intersect(shrunk, o, d, lo, hi).count)
     busy = (a_count > 0) | (ray.count > 0) | (outer.count > 0) | (inner.count > 0)
     for i in np.flatnonzero(busy):
         g = group[i]
@@ -422,7 +428,8 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
         if (outer.kind[i] in (Kind.TANGENT, Kind.SEGMENT, Kind.INVALID)
                 or inner.kind[i] in (Kind.TANGENT, Kind.SEGMENT)
                 or len(t_out) != len(t_in) or near_end or rim[i] or end_in_gap[i]
-                or at_apex[i] or in_cap[i] or grown.count[i] != len(t_out)):
+                or at_apex[i] or in_cap[i] or grown.count[i] != len(t_out)
+                or deep[i] != len(t_out)):
             result.grazing += 1
             continue
         gap = np.abs(t_out - t_in)
@@ -517,6 +524,23 @@ def _grown_cone(cone: Cone, band: float) -> Cone:
     h_min = max(cone.h_min + back - band, 0.0) if cone.h_min > 0 else 0.0
     return Cone(cone.vertex - back * cone.axis, cone.axis, cone.angle,
                 height=cone.height + back + band, h_min=h_min, capped=cone.capped)
+
+
+def _shrunk_cone(cone: Cone, band: float) -> Cone | None:
+    """The cone whose surface lies band (a length) inside cone's, side and caps; None if
+    nothing is left of it.
+
+    A line that crosses the true cone but never gets that deep inside, as a generator stored
+    in 32 bits may (lying a hair inside it from rim to rim), runs within the polygon's noise of
+    its faces: the raycast may cross them anywhere along that stretch, or not at all.
+    """
+    ahead = band / math.sin(cone.angle)
+    height = cone.height - ahead - band
+    h_min = max(cone.h_min + band - ahead, 0.0) if cone.h_min > 0 else 0.0
+    if not height > h_min:
+        return None
+    return Cone(cone.vertex + ahead * cone.axis, cone.axis, cone.angle, height=height,
+                h_min=h_min, capped=cone.capped)
 
 
 def _near_apex(cone: Cone, o, d, lo, hi, band: float) -> np.ndarray:

@@ -558,3 +558,16 @@ def test_a_face_is_crossed_once_however_noisy_its_hits(mesh_cone):
     obj, caster = mesh_cone(**FLAT_FRUSTUM)
     origins, d = side_lines(read(obj), 500, 2, (-7, -5), inward=1e-6)
     assert caster.cast(origins, d).count.max() == 2
+
+
+def test_lines_a_hair_inside_a_flat_frustums_side_are_grazing(mesh_cone):
+    # Generators stored in 32 bits, a hair inside the true cone from rim to rim (a random
+    # scene's line in LINE mode): the true cone is crossed at the small rim and, 1e-5 rad
+    # off the side, far along; the polygon within its noise anywhere along that stretch, or
+    # not at all.
+    obj, caster = mesh_cone(**FLAT_FRUSTUM)
+    cone = read(obj)
+    origins, d = side_lines(cone, 400, 3, (-7, -5), inward=1e-6)
+    result = compared(caster, 256, origins, d, *analytic(cone, origins, d), cone=cone)
+    assert result.ok, result.mismatches[:3]
+    assert result.grazing > 300
