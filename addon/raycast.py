@@ -58,7 +58,8 @@ issue names, but exact for caps (no gap: tolerance 0 there), rims and steep line
 float32 noise, times tolerance_scale, reported in world units. The noise is 16 + n / (2 pi
 sin(theta)) float32 ulps of the mesh's size (the 32-bit ray-triangle test loses accuracy on long
 thin faces, and a side face is that much longer than wide), over |cos(incidence)| from the
-raycast's face normal (floored at 1/16).
+raycast's face normal (a height over the face, so that much along the line; the polygon's
+crossing may lie at either end of [t_true, t_inner], so the gap does not cover it).
 A line is "grazing" -- compared with neither side, counted in PairResult.grazing -- when the
 solver on the true and on the inner cone disagree (different hit counts: the line passes through
 the gap band, so the polygon may honestly hit or miss), when either reports TANGENT or SEGMENT
@@ -113,7 +114,8 @@ STEP = 2.0**-21
 MERGE = 2.0**-12
 # One float32 ulp, relative: mesh vertices, ray origins and the tree's arithmetic are 32-bit.
 ULP = 2.0**-24
-# Below this |cos(incidence)| the noise bound stops growing: such lines are grazing anyway.
+# The bands of what is grazing are the noise over this |cos(incidence)|, and below it the merge
+# band stops growing (a crossing that shallow is a face's noise long along the line).
 COS_FLOOR = 1.0 / 16.0
 # Proxies of infinite cones reach this far past the highest point the lines need.
 PROXY_MARGIN = 1.25
@@ -434,12 +436,12 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
             continue
         gap = np.abs(t_out - t_in)
         cos_inc = np.abs(nr @ d[i]) / (np.linalg.norm(nr, axis=1) * length[i])
-        # The floor stands for the facet gap, which covers lines turning tangent to the side;
-        # a cap has no gap, so there a shallow line's noise (a height) is noise / cos along it.
-        on_cap = np.abs(nr @ cone.axis) >= (1 - 1e-6) * np.linalg.norm(nr, axis=1)
+        # The noise is a height over the face, so noise / cos along the line, on a side as on a
+        # cap: the facet gap does not cover it, since the polygon's own crossing may lie at
+        # either end of [t_true, t_inner] (a line a hair off a generator crosses a side at
+        # 1e-5 rad, and noise / 16 there is 1e-3 of what the raycast may be off by).
         with np.errstate(divide="ignore"):
-            noise = noise_len / (length[i] * np.maximum(cos_inc, np.where(on_cap, 0.0,
-                                                                          COS_FLOOR)))
+            noise = noise_len / (length[i] * cos_inc)
         pr = o[i] + tr[:, None] * d[i]
 
         def pair(j, k, pa=pa, pr=pr, ta=ta, t_out=t_out, gap=gap, noise=noise, i=i):

@@ -343,7 +343,7 @@ def test_lines_tangent_a_hair_outside_along_a_polygon_edge_are_grazing(mesh_cone
 
 def test_a_cap_crossed_at_a_shallow_angle_has_its_noise_along_the_line(mesh_cone):
     # Crossing the base plane inside the disk at 1e-4 to 1e-3 rad, too steep to lie in it: the
-    # cap's ulps of height are ulps / angle along the line, past the side's incidence floor.
+    # cap's ulps of height are ulps / angle along the line.
     _, caster = mesh_cone(8)
     rng = np.random.default_rng(3)
     tilt = 10 ** rng.uniform(-4, -3, 200)
@@ -571,3 +571,33 @@ def test_lines_a_hair_inside_a_flat_frustums_side_are_grazing(mesh_cone):
     result = compared(caster, 256, origins, d, *analytic(cone, origins, d), cone=cone)
     assert result.ok, result.mismatches[:3]
     assert result.grazing > 300
+
+
+def test_a_side_crossed_at_a_shallow_angle_has_its_noise_along_the_line(mesh_cone):
+    # Lines turned 3e-5 to 1e-3 rad off the flat frustum's generators, deep enough inside
+    # to cross it for sure: a raycast hit is a face's height noise / cos(incidence) off along
+    # the line, beyond the facet gap's interval (the face may be crossed at either end of it).
+    obj, caster = mesh_cone(**FLAT_FRUSTUM)
+    cone = read(obj)
+    origins, d = side_lines(cone, 1500, 4, (-4.5, -3.0))
+    line, points = analytic(cone, origins, d)
+    result = compared(caster, 256, origins, d, line, points, cone=cone)
+    assert result.ok, result.mismatches[:3]
+    assert result.matched > 1000
+
+
+def test_a_wrong_hit_near_a_flat_frustums_small_end_is_still_reported(mesh_cone):
+    obj, caster = mesh_cone(**FLAT_FRUSTUM)
+    cone = read(obj)
+    origins, d = side_lines(cone, 300, 5, (-1.0, -0.3))
+    line, points = analytic(cone, origins, d)
+    assert compared(caster, 256, origins, d, line, points, cone=cone).ok
+    shifted = compared(caster, 256, origins, d, line, points, cone=cone)
+    k = int(np.argmin(shifted.tolerances))
+    moved = points.copy()
+    moved[k] += 3 * shifted.tolerances[k] * d[line[k]] / np.linalg.norm(d[line[k]])
+    result = compared(caster, 256, origins, d, line, moved, cone=cone)
+    assert not result.ok and result.out_of_tolerance == 1
+    result = compared(caster, 256, origins, d, np.delete(line, k), np.delete(points, k, axis=0),
+                      cone=cone)
+    assert not result.ok and result.unmatched_raycast == 1
