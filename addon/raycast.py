@@ -57,7 +57,9 @@ the true cone's t and the inner cone's t. The tolerance of each hit is therefore
 issue names, but exact for caps (no gap: tolerance 0 there), rims and steep lines -- plus
 float32 noise, times tolerance_scale, reported in world units. The noise is 16 + n / (2 pi
 sin(theta)) float32 ulps of the mesh's size (the 32-bit ray-triangle test loses accuracy on long
-thin faces, and a side face is that much longer than wide), over |cos(incidence)| from the
+thin faces, and a side face is that much longer than wide), plus, for a mesh cone, how far its
+vertices lie from the fitted cone (fit_residual: the fit accepts an apex off the axis within
+its tolerance, and near the apex the gap is no margin), over |cos(incidence)| from the
 raycast's face normal (a height over the face, so that much along the line; the polygon's
 crossing may lie at either end of [t_true, t_inner], so the gap does not cover it).
 A line is "grazing" -- compared with neither side, counted in PairResult.grazing -- when the
@@ -157,6 +159,7 @@ class Caster:
         self.size = radius + float(np.abs(self.centre).max())
         self.radius = radius + 4 * STEP * self.size
         self.face_noise = face_noise(vertices, triangles)
+        self.vertices = vertices
 
     @classmethod
     def from_polygons(cls, vertices, polygons) -> Caster:
@@ -345,23 +348,26 @@ def inner_cone(cone: Cone, sides: int) -> Cone:
 
 def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_line,
             analytic_points, ray: RayHits, *, matrix=None, tolerance_scale: float = 1.0,
-            names: tuple[str, str] = ("", ""), index=None) -> PairResult:
+            names: tuple[str, str] = ("", ""), index=None, residual: float = 0.0) -> PairResult:
     """Compare analytic hit points with raycast hits for N lines and one cone.
 
     Everything in the cone's object space: cone, the lines (origins/directions (N, 3), t_min/t_max
     scalars or (N,)), analytic_points (H, 3) on lines analytic_line (H,), ray (Caster.cast of the
     same lines against the n-sided mesh). matrix (4, 4): object to world, for world-space lengths.
     names: (cone name, source name); index (N,): edge index per line, for the mismatch report.
+    residual: how far the mesh lies from cone (fit_residual), object space; part of the noise.
     """
     n = len(np.asarray(origins).reshape(-1, 3))
     return compare_sources(cone, sides, origins, directions, t_min, t_max, analytic_line,
                            analytic_points, ray, matrix=matrix, tolerance_scale=tolerance_scale,
-                           cone_name=names[0], sources=[(names[1], n)], index=index)[0]
+                           cone_name=names[0], sources=[(names[1], n)], index=index,
+                           residual=residual)[0]
 
 
 def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_line,
                     analytic_points, ray: RayHits, *, matrix=None, tolerance_scale: float = 1.0,
-                    cone_name: str = "", sources=(), index=None) -> list[PairResult]:
+                    cone_name: str = "", sources=(), index=None,
+                    residual: float = 0.0) -> list[PairResult]:
     """compare() for the lines of several sources at once, one PairResult per source.
 
     sources: (source name, number of its lines) in the order their lines are stacked in;
@@ -397,7 +403,7 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     # Measured on Blender's cones (n = 8..1024, half-angles 0.1..1.2): the 32-bit ray-triangle
     # test loses accuracy on long thin faces, up to about half their aspect ratio in ulps; a side
     # face is ~ n / (2 pi sin(theta)) times longer than wide.
-    noise_len = ray.ulp * (16 + sides / (2 * math.pi * math.sin(cone.angle)))
+    noise_len = ray.ulp * (16 + sides / (2 * math.pi * math.sin(cone.angle))) + residual
     inner = intersect(inner_cone(cone, sides), o, d, lo, hi)
     results = [PairResult(cone_name, name, sides, int(size), analytic_hits=int(a),
                           raycast_hits=int(r))
@@ -657,12 +663,14 @@ def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256
         if sc.source == "MESH":
             caster = Caster.from_object(sc.obj, depsgraph)
             sides = sc.sides
+            residual = fit_residual(sc.cone, caster.vertices)
         else:
             sides = proxy_sides
             height = None
             if not math.isfinite(sc.cone.height):
                 height = proxy_height(sc.cone, origins, directions, t_min, t_max)
             caster = Caster.from_polygons(*proxy_polygons(sc.cone, sides, height or 1.0))
+            residual = 0.0  # a proxy's vertices are the cone's own, to float32 rounding
         inverse = np.linalg.inv(sc.matrix_world)
         mine = table.cone == ci
         rows = _rows(line_key, table.batch[mine] * span + table.index[mine] + 1)
@@ -671,8 +679,33 @@ def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256
         results += compare_sources(
             sc.cone, sides, origins, directions, t_min, t_max, rows, points, ray,
             matrix=sc.matrix_world, tolerance_scale=tolerance_scale, cone_name=sc.obj_name,
-            sources=sources, index=index)
+            sources=sources, index=index, residual=residual)
     return results
+
+
+def fit_residual(cone: Cone, vertices) -> float:
+    """How far the mesh's vertices lie from the surface of the cone fitted to them.
+
+    The fit accepts vertices up to its tolerance off a true cone (a merged apex 1e-5 off the
+    axis), and the polygon is then inscribed in the fitted cone only to that: near the apex,
+    where the facet gap vanishes, it is the whole difference between mesh and cone. Distances
+    are measured in the half-plane (height, radius) to the cone's outline: its side and caps.
+    """
+    rel = np.asarray(vertices, dtype=np.float64).reshape(-1, 3) - cone.vertex
+    h = rel @ cone.axis
+    rho = np.linalg.norm(rel - np.outer(h, cone.axis), axis=1)
+    points = np.column_stack([h, rho])
+    lo, hi = (cone.h_min, cone.h_min * cone.slope), (cone.height, cone.height * cone.slope)
+    outline = [(lo, hi)]
+    if cone.capped:
+        outline += [((cone.height, 0.0), hi)] + ([((cone.h_min, 0.0), lo)] if cone.h_min > 0
+                                                  else [])
+    best = np.full(len(points), np.inf)
+    for a, b in outline:
+        a, b = np.asarray(a), np.asarray(b)
+        along = np.clip((points - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(points - a - along[:, None] * (b - a), axis=1))
+    return float(best.max(initial=0.0))
 
 
 def _rows(line_key: np.ndarray, hit_key: np.ndarray) -> np.ndarray:

@@ -460,8 +460,10 @@ def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypat
             # As compared on its own.
             sc, batch = cones[ci], batches[bi]
             o, d = raycast.to_local(sc.matrix_world, batch.origins, batch.directions)
+            residual = 0.0
             if sc.source == "MESH":
                 caster = raycast.Caster.from_object(sc.obj, depsgraph)
+                residual = raycast.fit_residual(sc.cone, caster.vertices)
             else:  # the proxy reaches as far as all the lines need
                 every = [raycast.to_local(sc.matrix_world, b.origins, b.directions)
                          for b in batches]
@@ -479,7 +481,7 @@ def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypat
                 sc.cone, r.sides, o, d, batch.t_min, batch.t_max, rows,
                 table.points[mine] @ inverse[:3, :3].T + inverse[:3, 3],
                 caster.cast(o, d, batch.t_min, batch.t_max), matrix=sc.matrix_world,
-                names=(sc.obj_name, batch.obj_name), index=batch.index)
+                names=(sc.obj_name, batch.obj_name), index=batch.index, residual=residual)
             assert r.as_dict() == alone.as_dict(), (r.cone, r.source)
         assert sum(not r.ok for r in results) == len(last)
 
@@ -601,3 +603,51 @@ def test_a_wrong_hit_near_a_flat_frustums_small_end_is_still_reported(mesh_cone)
     result = compared(caster, 256, origins, d, np.delete(line, k), np.delete(points, k, axis=0),
                       cone=cone)
     assert not result.ok and result.unmatched_raycast == 1
+
+
+def apex_cone(offset):
+    """Blender's default 32-sided cone with its apex vertex moved offset along +X."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_cone_add(vertices=32)
+    obj = bpy.context.object
+    obj.data.vertices[32].co.x += offset
+    obj.data.update()
+    return obj
+
+
+def apex_lines(n, seed):
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    return np.array([0, 0, 1.0]) + rng.normal(size=(n, 3)) * [0.05, 0.05, 0.2] - d, d
+
+
+def test_an_apex_off_the_fitted_axis_within_the_fit_tolerance_verifies():
+    # The merged apex of a random scene's cone lay 1e-5 off the axis, within the fit's
+    # tolerance: the mesh is then inscribed in the fitted cone only to that, which near the
+    # apex (no facet gap) is more than the raycast's noise.
+    from tests import scenes
+
+    with scenes.add_on_registered():
+        obj = apex_cone(1e-5)
+        cone = read(obj)
+        assert raycast.fit_residual(cone, [v.co[:] for v in obj.data.vertices]) > 1e-6
+        origins, d = apex_lines(600, 6)
+        edges = scenes.add_edges("Lines", origins, origins + d)
+        results = raycast.verify([obj, edges], edge_mode="LINE")
+        assert results[0].ok, results[0].mismatches[:3]
+        assert results[0].matched > 400
+
+
+def test_a_wrong_hit_near_an_apex_off_the_axis_is_still_reported():
+    obj = apex_cone(1e-5)
+    cone = read(obj)
+    caster = raycast.Caster.from_object(obj, bpy.context.evaluated_depsgraph_get())
+    residual = raycast.fit_residual(cone, caster.vertices)
+    origins, d = apex_lines(200, 7)
+    line, points = analytic(cone, origins, d)
+    assert compared(caster, 32, origins, d, line, points, residual=residual).ok
+    near_apex = int(np.argmin(np.linalg.norm(points - cone.vertex, axis=1)))
+    moved = points.copy()
+    moved[near_apex] += [1e-3, 0, 0]
+    result = compared(caster, 32, origins, d, line, moved, residual=residual)
+    assert not result.ok and result.out_of_tolerance == 1
