@@ -38,12 +38,15 @@ a finite stretch starting on the sphere, which also moves far-away origins close
 before they are rounded to mathutils' 32-bit floats. Casting starts there; after every hit at
 distance d the next cast starts STEP (2^-21 of the mesh's coordinate size, a few float32 ulps)
 past it, from a fresh float64 origin on the line, with the remaining distance; t = t_start +
-d / |D|. Duplicates: a line through a shared edge or vertex is reported once per face there, at
-t values that differ by float32 noise (more for oblique hits on thin faces). Along a line a
-closed or convex mesh is alternately entered and left, so a hit whose face points the same way
-(sign of normal . direction) as the previous hit, within MERGE / |cos(incidence)| of it, is that
-hit again and is dropped. Genuinely distinct close hits (in and out at a rim, a corner cut
-off) face opposite ways and are kept however close they are.
+d / |D|. Duplicates: a line meets a face's plane once, so a face that reports a second hit on
+the same line is dropped (a long thin face's hits are noisy by far more than STEP along the
+line: restarted past one, the tree finds the same crossing again, even past the next one). A
+line through a shared edge or vertex is reported once per face there, at t values that differ
+by float32 noise (more for oblique hits on thin faces). Along a line a closed or convex mesh is
+alternately entered and left, so a hit whose face points the same way (sign of normal .
+direction) as the previous hit, within the two faces' noise (face_noise, at least MERGE) over
+|cos(incidence)| of it, is that hit again and is dropped. Genuinely distinct close hits (in and
+out at a rim, a corner cut off) face opposite ways and are kept however close they are.
 
 Tolerance and grazing. A mesh cone with n sides is an inscribed polygon: its surface lies
 between the true cone and the "inner" cone of slope tan(theta) cos(pi/n) (same apex, axis and
@@ -54,8 +57,11 @@ the true cone's t and the inner cone's t. The tolerance of each hit is therefore
 issue names, but exact for caps (no gap: tolerance 0 there), rims and steep lines -- plus
 float32 noise, times tolerance_scale, reported in world units. The noise is 16 + n / (2 pi
 sin(theta)) float32 ulps of the mesh's size (the 32-bit ray-triangle test loses accuracy on long
-thin faces, and a side face is that much longer than wide), over |cos(incidence)| from the
-raycast's face normal (floored at 1/16).
+thin faces, and a side face is that much longer than wide), plus, for a mesh cone, how far its
+vertices lie from the fitted cone (fit_residual: the fit accepts an apex off the axis within
+its tolerance, and near the apex the gap is no margin), over |cos(incidence)| from the
+raycast's face normal (a height over the face, so that much along the line; the polygon's
+crossing may lie at either end of [t_true, t_inner], so the gap does not cover it).
 A line is "grazing" -- compared with neither side, counted in PairResult.grazing -- when the
 solver on the true and on the inner cone disagree (different hit counts: the line passes through
 the gap band, so the polygon may honestly hit or miss), when either reports TANGENT or SEGMENT
@@ -72,7 +78,10 @@ that band, but not the true one): there the gap is zero (at the apex, on the cap
 polygon's edges, which lie on the true cone) and the polygon's 32-bit vertices alone decide, so
 a line built through the apex, in a cap plane or tangent, a hair off it once stored in 32 bits,
 may clip the true cone in a chord of ulps, cross it twice near the rim or just miss it, where
-the polygon is missed or touched at an edge.
+the polygon is missed or touched at an edge; or when it crosses the true cone but never gets
+that deep inside it (it misses the cone shrunk by that band): a generator stored in 32 bits,
+a hair inside from rim to rim, crosses the side at 1e-5 rad, where the polygon's faces, known
+to their noise, may be crossed anywhere along the line or not at all.
 Everything else must agree: equal counts are paired in order and each pair must be within its
 tolerance; unequal counts are matched nearest-first within tolerance and the rest are unmatched
 on their side.
@@ -107,7 +116,8 @@ STEP = 2.0**-21
 MERGE = 2.0**-12
 # One float32 ulp, relative: mesh vertices, ray origins and the tree's arithmetic are 32-bit.
 ULP = 2.0**-24
-# Below this |cos(incidence)| the noise bound stops growing: such lines are grazing anyway.
+# The bands of what is grazing are the noise over this |cos(incidence)|, and below it the merge
+# band stops growing (a crossing that shallow is a face's noise long along the line).
 COS_FLOOR = 1.0 / 16.0
 # Proxies of infinite cones reach this far past the highest point the lines need.
 PROXY_MARGIN = 1.25
@@ -137,21 +147,25 @@ class RayHits:
 class Caster:
     """All hits of lines with one triangle mesh, in that mesh's own (object) space."""
 
-    def __init__(self, tree: BVHTree, vertices: np.ndarray):
+    def __init__(self, vertices, triangles):
         vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        triangles = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
         lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-        self.tree = tree
+        self.tree = BVHTree.FromPolygons(vertices.tolist(), triangles.tolist(),
+                                         all_triangles=True)
         self.centre = (lo + hi) / 2
         # Padded so that a hit on the sphere itself (a vertex on it) is still inside the stretch.
         radius = float(np.linalg.norm(vertices - self.centre, axis=1).max())
         self.size = radius + float(np.abs(self.centre).max())
         self.radius = radius + 4 * STEP * self.size
+        self.face_noise = face_noise(vertices, triangles)
+        self.vertices = vertices
 
     @classmethod
     def from_polygons(cls, vertices, polygons) -> Caster:
-        verts = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-        tree = BVHTree.FromPolygons([tuple(v) for v in verts], [tuple(p) for p in polygons])
-        return cls(tree, verts)
+        """Convex polygons (the proxies' quads and caps), fanned into triangles."""
+        tris = [(p[0], p[k], p[k + 1]) for p in polygons for k in range(1, len(p) - 1)]
+        return cls(vertices, tris)
 
     @classmethod
     def from_object(cls, obj, depsgraph) -> Caster:
@@ -168,10 +182,7 @@ class Caster:
             mesh.loop_triangles.foreach_get("vertices", tris)
         finally:
             evaluated.to_mesh_clear()
-        verts = verts.reshape(-1, 3)
-        tree = BVHTree.FromPolygons(verts.tolist(), tris.reshape(-1, 3).tolist(),
-                                    all_triangles=True)
-        return cls(tree, verts)
+        return cls(verts, tris)
 
     def cast(self, origins, directions, t_min=-math.inf, t_max=math.inf) -> RayHits:
         """All hits of X(t) = origins + t directions, t in [t_min, t_max] (object space)."""
@@ -196,22 +207,32 @@ class Caster:
         for i in np.flatnonzero(ok):
             size, t, end = length[i], first[i], last[i]
             unit = Vector(d[i] / size)
-            previous = None  # (t, n.u) of this line's last kept hit
+            previous = None  # (t, n.u, noise) of this line's last kept hit
+            seen = set()  # the faces that reported a hit on this line
             while t <= end:
-                loc, normal, _face, dist = ray_cast(Vector(o[i] + t * d[i]), unit, (end - t) * size)
+                loc, normal, face, dist = ray_cast(Vector(o[i] + t * d[i]), unit,
+                                                   (end - t) * size)
                 if loc is None:
                     break
                 t_hit = t + dist / size
                 t = t_hit + step / size
+                if face in seen:
+                    # A line meets a face's plane once: a restart within that face's noise
+                    # along the line (a long thin face's is far larger than the step) found
+                    # the same crossing again, possibly past a hit it was noisier than.
+                    continue
+                seen.add(face)
                 facing = normal.dot(unit)
+                noise = self.face_noise[face]
                 if previous is not None and (previous[1] > 0) == (facing > 0):
                     # A closed or convex mesh alternates entering and leaving along a line, so a
-                    # hit facing like the previous one within the noise band is that hit again,
-                    # reported by a neighbouring face at a shared edge or vertex.
+                    # hit facing like the previous one is that hit again, from a neighbour at a
+                    # shared edge or vertex, within the two reports' noise along the line.
                     cos_inc = max(min(abs(facing), abs(previous[1])), COS_FLOOR)
-                    if (t_hit - previous[0]) * size <= MERGE * self.size / cos_inc:
+                    band = max(MERGE, ULP * (noise + previous[2])) * self.size / cos_inc
+                    if (t_hit - previous[0]) * size <= band:
                         continue
-                previous = (t_hit, facing)
+                previous = (t_hit, facing, noise)
                 lines.append(i)
                 ts.append(t_hit)
                 normals.append(normal[:])
@@ -221,6 +242,22 @@ class Caster:
         return RayHits(line, np.array(ts, dtype=np.float64),
                        np.array(normals, dtype=np.float64).reshape(-1, 3), count, start,
                        ULP * self.size)
+
+
+def face_noise(vertices, triangles) -> np.ndarray:
+    """The float32 noise of a raycast hit on each triangle, in ulps of the mesh's size.
+
+    The 32-bit ray-triangle test loses accuracy on long thin faces, by up to about half their
+    aspect ratio in ulps (measured on Blender's cones; see compare_sources): 16 ulps plus the
+    longest edge squared over twice the area, which is n / (2 pi sin(theta)) for a cone's side.
+    """
+    corners = np.asarray(vertices, dtype=np.float64)[np.asarray(triangles, dtype=np.int64)]
+    edges = corners[:, [1, 2, 0]] - corners
+    longest = np.einsum("ijk,ijk->ij", edges, edges).max(axis=1)
+    twice_area = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # A degenerate face is never hit (the test's determinant is zero there).
+        return 16 + np.where(twice_area > 0, longest / twice_area, 0.0)
 
 
 def proxy_polygons(cone: Cone, sides: int, height: float | None = None):
@@ -311,23 +348,26 @@ def inner_cone(cone: Cone, sides: int) -> Cone:
 
 def compare(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_line,
             analytic_points, ray: RayHits, *, matrix=None, tolerance_scale: float = 1.0,
-            names: tuple[str, str] = ("", ""), index=None) -> PairResult:
+            names: tuple[str, str] = ("", ""), index=None, residual: float = 0.0) -> PairResult:
     """Compare analytic hit points with raycast hits for N lines and one cone.
 
     Everything in the cone's object space: cone, the lines (origins/directions (N, 3), t_min/t_max
     scalars or (N,)), analytic_points (H, 3) on lines analytic_line (H,), ray (Caster.cast of the
     same lines against the n-sided mesh). matrix (4, 4): object to world, for world-space lengths.
     names: (cone name, source name); index (N,): edge index per line, for the mismatch report.
+    residual: how far the mesh lies from cone (fit_residual), object space; part of the noise.
     """
     n = len(np.asarray(origins).reshape(-1, 3))
     return compare_sources(cone, sides, origins, directions, t_min, t_max, analytic_line,
                            analytic_points, ray, matrix=matrix, tolerance_scale=tolerance_scale,
-                           cone_name=names[0], sources=[(names[1], n)], index=index)[0]
+                           cone_name=names[0], sources=[(names[1], n)], index=index,
+                           residual=residual)[0]
 
 
 def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, analytic_line,
                     analytic_points, ray: RayHits, *, matrix=None, tolerance_scale: float = 1.0,
-                    cone_name: str = "", sources=(), index=None) -> list[PairResult]:
+                    cone_name: str = "", sources=(), index=None,
+                    residual: float = 0.0) -> list[PairResult]:
     """compare() for the lines of several sources at once, one PairResult per source.
 
     sources: (source name, number of its lines) in the order their lines are stacked in;
@@ -363,7 +403,7 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     # Measured on Blender's cones (n = 8..1024, half-angles 0.1..1.2): the 32-bit ray-triangle
     # test loses accuracy on long thin faces, up to about half their aspect ratio in ulps; a side
     # face is ~ n / (2 pi sin(theta)) times longer than wide.
-    noise_len = ray.ulp * (16 + sides / (2 * math.pi * math.sin(cone.angle)))
+    noise_len = ray.ulp * (16 + sides / (2 * math.pi * math.sin(cone.angle))) + residual
     inner = intersect(inner_cone(cone, sides), o, d, lo, hi)
     results = [PairResult(cone_name, name, sides, int(size), analytic_hits=int(a),
                           raycast_hits=int(r))
@@ -378,6 +418,9 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     at_apex = _near_apex(cone, o, d, lo, hi, feature_band)
     in_cap = _in_cap_plane(cone, o, d, lo, hi, feature_band)
     grown = intersect(_grown_cone(cone, feature_band), o, d, lo, hi)
+    shrunk = _shrunk_cone(cone, feature_band)
+    deep = (np.zeros(n, dtype=np.int64) if shrunk is None
+            else intersect(shrunk, o, d, lo, hi).count)
     busy = (a_count > 0) | (ray.count > 0) | (outer.count > 0) | (inner.count > 0)
     for i in np.flatnonzero(busy):
         g = group[i]
@@ -393,17 +436,18 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
         if (outer.kind[i] in (Kind.TANGENT, Kind.SEGMENT, Kind.INVALID)
                 or inner.kind[i] in (Kind.TANGENT, Kind.SEGMENT)
                 or len(t_out) != len(t_in) or near_end or rim[i] or end_in_gap[i]
-                or at_apex[i] or in_cap[i] or grown.count[i] != len(t_out)):
+                or at_apex[i] or in_cap[i] or grown.count[i] != len(t_out)
+                or deep[i] != len(t_out)):
             result.grazing += 1
             continue
         gap = np.abs(t_out - t_in)
         cos_inc = np.abs(nr @ d[i]) / (np.linalg.norm(nr, axis=1) * length[i])
-        # The floor stands for the facet gap, which covers lines turning tangent to the side;
-        # a cap has no gap, so there a shallow line's noise (a height) is noise / cos along it.
-        on_cap = np.abs(nr @ cone.axis) >= (1 - 1e-6) * np.linalg.norm(nr, axis=1)
+        # The noise is a height over the face, so noise / cos along the line, on a side as on a
+        # cap: the facet gap does not cover it, since the polygon's own crossing may lie at
+        # either end of [t_true, t_inner] (a line a hair off a generator crosses a side at
+        # 1e-5 rad, and noise / 16 there is 1e-3 of what the raycast may be off by).
         with np.errstate(divide="ignore"):
-            noise = noise_len / (length[i] * np.maximum(cos_inc, np.where(on_cap, 0.0,
-                                                                          COS_FLOOR)))
+            noise = noise_len / (length[i] * cos_inc)
         pr = o[i] + tr[:, None] * d[i]
 
         def pair(j, k, pa=pa, pr=pr, ta=ta, t_out=t_out, gap=gap, noise=noise, i=i):
@@ -488,6 +532,23 @@ def _grown_cone(cone: Cone, band: float) -> Cone:
     h_min = max(cone.h_min + back - band, 0.0) if cone.h_min > 0 else 0.0
     return Cone(cone.vertex - back * cone.axis, cone.axis, cone.angle,
                 height=cone.height + back + band, h_min=h_min, capped=cone.capped)
+
+
+def _shrunk_cone(cone: Cone, band: float) -> Cone | None:
+    """The cone whose surface lies band (a length) inside cone's, side and caps; None if
+    nothing is left of it.
+
+    A line that crosses the true cone but never gets that deep inside, as a generator stored
+    in 32 bits may (lying a hair inside it from rim to rim), runs within the polygon's noise of
+    its faces: the raycast may cross them anywhere along that stretch, or not at all.
+    """
+    ahead = band / math.sin(cone.angle)
+    height = cone.height - ahead - band
+    h_min = max(cone.h_min + band - ahead, 0.0) if cone.h_min > 0 else 0.0
+    if not height > h_min:
+        return None
+    return Cone(cone.vertex + ahead * cone.axis, cone.axis, cone.angle, height=height,
+                h_min=h_min, capped=cone.capped)
 
 
 def _near_apex(cone: Cone, o, d, lo, hi, band: float) -> np.ndarray:
@@ -602,12 +663,14 @@ def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256
         if sc.source == "MESH":
             caster = Caster.from_object(sc.obj, depsgraph)
             sides = sc.sides
+            residual = fit_residual(sc.cone, caster.vertices)
         else:
             sides = proxy_sides
             height = None
             if not math.isfinite(sc.cone.height):
                 height = proxy_height(sc.cone, origins, directions, t_min, t_max)
             caster = Caster.from_polygons(*proxy_polygons(sc.cone, sides, height or 1.0))
+            residual = 0.0  # a proxy's vertices are the cone's own, to float32 rounding
         inverse = np.linalg.inv(sc.matrix_world)
         mine = table.cone == ci
         rows = _rows(line_key, table.batch[mine] * span + table.index[mine] + 1)
@@ -616,8 +679,33 @@ def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256
         results += compare_sources(
             sc.cone, sides, origins, directions, t_min, t_max, rows, points, ray,
             matrix=sc.matrix_world, tolerance_scale=tolerance_scale, cone_name=sc.obj_name,
-            sources=sources, index=index)
+            sources=sources, index=index, residual=residual)
     return results
+
+
+def fit_residual(cone: Cone, vertices) -> float:
+    """How far the mesh's vertices lie from the surface of the cone fitted to them.
+
+    The fit accepts vertices up to its tolerance off a true cone (a merged apex 1e-5 off the
+    axis), and the polygon is then inscribed in the fitted cone only to that: near the apex,
+    where the facet gap vanishes, it is the whole difference between mesh and cone. Distances
+    are measured in the half-plane (height, radius) to the cone's outline: its side and caps.
+    """
+    rel = np.asarray(vertices, dtype=np.float64).reshape(-1, 3) - cone.vertex
+    h = rel @ cone.axis
+    rho = np.linalg.norm(rel - np.outer(h, cone.axis), axis=1)
+    points = np.column_stack([h, rho])
+    lo, hi = (cone.h_min, cone.h_min * cone.slope), (cone.height, cone.height * cone.slope)
+    outline = [(lo, hi)]
+    if cone.capped:
+        outline += [((cone.height, 0.0), hi)] + ([((cone.h_min, 0.0), lo)] if cone.h_min > 0
+                                                  else [])
+    best = np.full(len(points), np.inf)
+    for a, b in outline:
+        a, b = np.asarray(a), np.asarray(b)
+        along = np.clip((points - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(points - a - along[:, None] * (b - a), axis=1))
+    return float(best.max(initial=0.0))
 
 
 def _rows(line_key: np.ndarray, hit_key: np.ndarray) -> np.ndarray:

@@ -343,7 +343,7 @@ def test_lines_tangent_a_hair_outside_along_a_polygon_edge_are_grazing(mesh_cone
 
 def test_a_cap_crossed_at_a_shallow_angle_has_its_noise_along_the_line(mesh_cone):
     # Crossing the base plane inside the disk at 1e-4 to 1e-3 rad, too steep to lie in it: the
-    # cap's ulps of height are ulps / angle along the line, past the side's incidence floor.
+    # cap's ulps of height are ulps / angle along the line.
     _, caster = mesh_cone(8)
     rng = np.random.default_rng(3)
     tilt = 10 ** rng.uniform(-4, -3, 200)
@@ -460,8 +460,10 @@ def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypat
             # As compared on its own.
             sc, batch = cones[ci], batches[bi]
             o, d = raycast.to_local(sc.matrix_world, batch.origins, batch.directions)
+            residual = 0.0
             if sc.source == "MESH":
                 caster = raycast.Caster.from_object(sc.obj, depsgraph)
+                residual = raycast.fit_residual(sc.cone, caster.vertices)
             else:  # the proxy reaches as far as all the lines need
                 every = [raycast.to_local(sc.matrix_world, b.origins, b.directions)
                          for b in batches]
@@ -479,7 +481,7 @@ def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypat
                 sc.cone, r.sides, o, d, batch.t_min, batch.t_max, rows,
                 table.points[mine] @ inverse[:3, :3].T + inverse[:3, 3],
                 caster.cast(o, d, batch.t_min, batch.t_max), matrix=sc.matrix_world,
-                names=(sc.obj_name, batch.obj_name), index=batch.index)
+                names=(sc.obj_name, batch.obj_name), index=batch.index, residual=residual)
             assert r.as_dict() == alone.as_dict(), (r.cone, r.source)
         assert sum(not r.ok for r in results) == len(last)
 
@@ -502,3 +504,150 @@ def test_verify_casts_a_linked_cone_against_its_own_mesh_beside_a_local_namesake
         assert sorted((r.cone, r.sides, r.matched) for r in results) == [
             ("Cone", 32, 2), ("Cone [asset_lib.blend]", 64, 2)]
         assert all(r.ok for r in results)
+
+
+# --- Random-scene false alarms ------------------------------------------------------------------
+
+# A needle (half-angle 0.04 degrees, 218 sides): its side faces are 50,000 times longer than wide,
+# and a raycast hit on one is noisy by thousands of ulps along a line.
+NEEDLE = dict(vertices=218, radius1=0.03032187, depth=43.25146484, end_fill_type="TRIFAN")
+# A flat frustum (half-angle 84 degrees, 256 sides): near its small end the facet gap is a few ulps.
+FLAT_FRUSTUM = dict(vertices=256, radius1=4.0, radius2=0.03, depth=0.4, end_fill_type="TRIFAN")
+
+
+def side_lines(cone, n, seed, beta_exponents, inward=0.0):
+    """Lines through random points of the side (inward: that fraction of the radius inside),
+    turned from the generator there towards the outward normal by beta = 10**U(beta_exponents),
+    either way, with random lengths and origins along them."""
+    rng = np.random.default_rng(seed)
+    u, v, axis = cone.frame
+    phi = rng.uniform(0, 2 * np.pi, n)
+    around = np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
+    h = rng.uniform(max(cone.h_min, 0.05 * cone.height), cone.height, n)
+    p = cone.vertex + h[:, None] * axis + (h * cone.slope * (1 - inward))[:, None] * around
+    gen = axis + cone.slope * around
+    gen /= np.linalg.norm(gen, axis=1)[:, None]
+    normal = around * math.cos(cone.angle) - axis * math.sin(cone.angle)
+    beta = 10 ** rng.uniform(*beta_exponents, n) * rng.choice([-1, 1], n)
+    d = (np.cos(beta)[:, None] * gen + np.sin(beta)[:, None] * normal) * rng.uniform(0.3, 3, (n, 1))
+    return p - rng.uniform(-1, 1, (n, 1)) * d, d
+
+
+def read(obj):
+    from addon.cones import read_cone
+
+    return read_cone(obj, bpy.context.evaluated_depsgraph_get()).cone
+
+
+def test_a_face_is_crossed_once_however_noisy_its_hits(mesh_cone):
+    # The line of a random scene through a needle: restarted past a hit, the tree found the
+    # same long thin face again, 1e-2 further on (its noise along the line, 2^-12 of the
+    # mesh's size being the merge band): 4 hits where the line enters and leaves once.
+    obj, caster = mesh_cone(**NEEDLE)
+    t = hits_of(caster, (-0.0023024491, 0.0001350242, 9.4030389053),
+                (32.419867068, -36.227423748, 41.71297777))
+    exact = intersect(read(obj), (-0.0023024491, 0.0001350242, 9.4030389053),
+                      (32.419867068, -36.227423748, 41.71297777)).t[0]
+    assert len(t) == 2
+    # (each within the raycast's noise on such faces: 2e-4 along this line)
+    np.testing.assert_allclose(t, exact, atol=2e-4)
+    # Nor more than twice a closed convex mesh, for random lines through the needle or nearly
+    # along the flat frustum's side (where the same face was found twice 0.1 apart).
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(500, 3))
+    origins = np.column_stack([rng.normal(size=(500, 2)) * 0.005, rng.uniform(-20, 20, 500)])
+    assert caster.cast(origins - d, d).count.max() == 2
+    obj, caster = mesh_cone(**FLAT_FRUSTUM)
+    origins, d = side_lines(read(obj), 500, 2, (-7, -5), inward=1e-6)
+    assert caster.cast(origins, d).count.max() == 2
+
+
+def test_lines_a_hair_inside_a_flat_frustums_side_are_grazing(mesh_cone):
+    # Generators stored in 32 bits, a hair inside the true cone from rim to rim (a random
+    # scene's line in LINE mode): the true cone is crossed at the small rim and, 1e-5 rad
+    # off the side, far along; the polygon within its noise anywhere along that stretch, or
+    # not at all.
+    obj, caster = mesh_cone(**FLAT_FRUSTUM)
+    cone = read(obj)
+    origins, d = side_lines(cone, 400, 3, (-7, -5), inward=1e-6)
+    result = compared(caster, 256, origins, d, *analytic(cone, origins, d), cone=cone)
+    assert result.ok, result.mismatches[:3]
+    assert result.grazing > 300
+
+
+def test_a_side_crossed_at_a_shallow_angle_has_its_noise_along_the_line(mesh_cone):
+    # Lines turned 3e-5 to 1e-3 rad off the flat frustum's generators, deep enough inside
+    # to cross it for sure: a raycast hit is a face's height noise / cos(incidence) off along
+    # the line, beyond the facet gap's interval (the face may be crossed at either end of it).
+    obj, caster = mesh_cone(**FLAT_FRUSTUM)
+    cone = read(obj)
+    origins, d = side_lines(cone, 1500, 4, (-4.5, -3.0))
+    line, points = analytic(cone, origins, d)
+    result = compared(caster, 256, origins, d, line, points, cone=cone)
+    assert result.ok, result.mismatches[:3]
+    assert result.matched > 1000
+
+
+def test_a_wrong_hit_near_a_flat_frustums_small_end_is_still_reported(mesh_cone):
+    obj, caster = mesh_cone(**FLAT_FRUSTUM)
+    cone = read(obj)
+    origins, d = side_lines(cone, 300, 5, (-1.0, -0.3))
+    line, points = analytic(cone, origins, d)
+    assert compared(caster, 256, origins, d, line, points, cone=cone).ok
+    shifted = compared(caster, 256, origins, d, line, points, cone=cone)
+    k = int(np.argmin(shifted.tolerances))
+    moved = points.copy()
+    moved[k] += 3 * shifted.tolerances[k] * d[line[k]] / np.linalg.norm(d[line[k]])
+    result = compared(caster, 256, origins, d, line, moved, cone=cone)
+    assert not result.ok and result.out_of_tolerance == 1
+    result = compared(caster, 256, origins, d, np.delete(line, k), np.delete(points, k, axis=0),
+                      cone=cone)
+    assert not result.ok and result.unmatched_raycast == 1
+
+
+def apex_cone(offset):
+    """Blender's default 32-sided cone with its apex vertex moved offset along +X."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_cone_add(vertices=32)
+    obj = bpy.context.object
+    obj.data.vertices[32].co.x += offset
+    obj.data.update()
+    return obj
+
+
+def apex_lines(n, seed):
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    return np.array([0, 0, 1.0]) + rng.normal(size=(n, 3)) * [0.05, 0.05, 0.2] - d, d
+
+
+def test_an_apex_off_the_fitted_axis_within_the_fit_tolerance_verifies():
+    # The merged apex of a random scene's cone lay 1e-5 off the axis, within the fit's
+    # tolerance: the mesh is then inscribed in the fitted cone only to that, which near the
+    # apex (no facet gap) is more than the raycast's noise.
+    from tests import scenes
+
+    with scenes.add_on_registered():
+        obj = apex_cone(1e-5)
+        cone = read(obj)
+        assert raycast.fit_residual(cone, [v.co[:] for v in obj.data.vertices]) > 1e-6
+        origins, d = apex_lines(600, 6)
+        edges = scenes.add_edges("Lines", origins, origins + d)
+        results = raycast.verify([obj, edges], edge_mode="LINE")
+        assert results[0].ok, results[0].mismatches[:3]
+        assert results[0].matched > 400
+
+
+def test_a_wrong_hit_near_an_apex_off_the_axis_is_still_reported():
+    obj = apex_cone(1e-5)
+    cone = read(obj)
+    caster = raycast.Caster.from_object(obj, bpy.context.evaluated_depsgraph_get())
+    residual = raycast.fit_residual(cone, caster.vertices)
+    origins, d = apex_lines(200, 7)
+    line, points = analytic(cone, origins, d)
+    assert compared(caster, 32, origins, d, line, points, residual=residual).ok
+    near_apex = int(np.argmin(np.linalg.norm(points - cone.vertex, axis=1)))
+    moved = points.copy()
+    moved[near_apex] += [1e-3, 0, 0]
+    result = compared(caster, 32, origins, d, line, moved, residual=residual)
+    assert not result.ok and result.out_of_tolerance == 1
