@@ -576,6 +576,8 @@ def _report_path_problem(args) -> str | None:
             return f"{flag}: the path is empty (give a file)"
         if os.path.isdir(path):
             return f"{flag} {path}: is a folder, not a file"
+        if report.read_only(path):
+            return f"{flag} {path}: is a read-only file (it is left as it is)"
         problem = _folder_problem(os.path.dirname(os.path.abspath(path)))
         if problem:
             return f"{flag} {path}: {problem}"

@@ -14,6 +14,7 @@ out of the JSON, so a merged report (read back from JSON) simply has no notes or
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -143,7 +144,21 @@ def _row_problem(row) -> str | None:
     return None
 
 
+def read_only(path: str) -> bool:
+    """Whether path is an existing file that is not to be written: this process may not write
+    it, or its mode gives nobody write permission (0444). The rename of _write_atomically
+    needs only the folder's permission, and root may write any file: a report that someone
+    made read-only would be replaced."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not (mode & 0o222 and os.access(path, os.W_OK))
+
+
 def _write_atomically(path: str, text: str) -> None:
+    if read_only(path):
+        raise PermissionError(errno.EACCES, "it is a read-only file (left as it is)", path)
     # A reader (a CI step, a merge of shards) never sees half a report.
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)

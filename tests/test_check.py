@@ -1368,6 +1368,40 @@ def test_report_paths_that_cannot_be_written_are_refused_before_the_run(cli, fil
     assert made.returncode == 0 and _report(tmp_path / "new" / "r.json")["files"]
 
 
+def test_a_read_only_report_is_refused_before_the_run_and_left_as_it_was(cli, files, tmp_path):
+    """A report someone made read-only (mode 0444, in a folder that can be written, where the
+    write-and-rename of a report would replace it) is a usage error and stays as it was, also
+    for root, who may write any file; merge refuses it too."""
+    folder, _ = files
+    kept = tmp_path / "r.json"
+    kept.write_text("kept\n")
+    kept.chmod(0o444)
+    for flags in ([folder / "good.blend", "--json", kept, "--junit", tmp_path / "r.xml"],
+                  ["merge", tmp_path / "x.json", "--json", kept]):
+        result = cli.run(*flags)
+        assert result.returncode == 2, result.stdout + result.stderr
+        errors = [line for line in result.stderr.splitlines() if ": error: " in line]
+        assert len(errors) == 1 and errors[0].endswith(
+            f": error: --json {kept}: is a read-only file (it is left as it is)"), result.stderr
+        assert "file " not in result.stdout  # nothing was checked
+        assert kept.read_text() == "kept\n" and (kept.stat().st_mode & 0o777) == 0o444
+    assert not (tmp_path / "r.xml").exists()
+
+
+def test_a_report_made_read_only_during_the_run_is_an_error_and_left_as_it_was(tmp_path):
+    from addon import report
+
+    rows = [report.error_row("x.blend", "no such file or folder")]
+    for name, write in (("r.json", report.write_json), ("r.xml", report.write_junit)):
+        kept = tmp_path / name
+        kept.write_text("kept\n")
+        kept.chmod(0o444)
+        with pytest.raises(PermissionError, match="read-only"):
+            write(str(kept), rows)
+        assert kept.read_text() == "kept\n"
+        assert not list(tmp_path.glob("*.partial"))
+
+
 def test_a_report_that_fails_to_write_costs_neither_the_other_nor_a_traceback(cli, files,
                                                                             tmp_path):
     folder, _ = files
