@@ -259,8 +259,12 @@ class Table:
 
 def printable(text: str) -> str:
     # One line per file, and nothing a terminal would act on (an escape sequence in a name).
-    return CONTROL.sub(lambda m: m[0].encode("unicode_escape").decode("ascii"),
-                       displayable(text))
+    return CONTROL.sub(_spelled_out, displayable(text))
+
+
+def _spelled_out(match) -> str:
+    # As Python spells it in a string: \x01, \n, \uffff.
+    return match[0].encode("unicode_escape").decode("ascii")
 
 
 # --------------------------------------------------------------------------------------- JUnit
@@ -268,15 +272,18 @@ def printable(text: str) -> str:
 
 def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> None:
     """One test case per file (classname "cone_hits.check") and one per failing cone of a file
-    (classname: the file), so a CI's test view lists both the broken files and the cones."""
+    (classname: the file), so a CI's test view lists both the broken files and the cones.
+
+    Their names are the table's (printable()): control characters spelled out, so that names
+    differing only by one (which XML cannot hold, or a CI's view would not show) stay apart."""
     suite = ET.Element("testsuite", name=name)
     cases = failures = errors = 0
     total_time = 0.0
     for row in rows:
         seconds = row.get("_seconds") or 0.0
         total_time += seconds
-        case = ET.SubElement(suite, "testcase", classname="cone_hits.check", name=row["path"],
-                             time=f"{seconds:.3f}")
+        case = ET.SubElement(suite, "testcase", classname="cone_hits.check",
+                             name=printable(row["path"]), time=f"{seconds:.3f}")
         cases += 1
         if row["status"] == "error":
             errors += 1
@@ -293,8 +300,8 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
         for mismatch in row["mismatches"]:
             by_cone.setdefault(mismatch["cone"], []).append(mismatch)
         for cone, mismatches in by_cone.items():
-            cone_case = ET.SubElement(suite, "testcase", classname=row["path"],
-                                      name=f"cone {cone}", time="0")
+            cone_case = ET.SubElement(suite, "testcase", classname=printable(row["path"]),
+                                      name=printable(f"cone {cone}"), time="0")
             ET.SubElement(cone_case, "failure", message=mismatches[0]["message"],
                           type="fail").text = "\n".join(
                 json.dumps(m, sort_keys=True) for m in mismatches)
@@ -317,8 +324,9 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
 
 
 def _xml(text):
-    # ElementTree escapes &, < and quotes but writes any character: drop those XML forbids.
-    return None if text is None else XML_FORBIDDEN.sub("", displayable(text))
+    # ElementTree escapes &, < and quotes but writes any character: spell out those that XML
+    # forbids (dropped, "a\x01" and "a\x02" would both read "a").
+    return None if text is None else XML_FORBIDDEN.sub(_spelled_out, displayable(text))
 
 
 def clean(value):

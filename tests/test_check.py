@@ -915,7 +915,28 @@ def test_odd_file_names_are_reported_and_printed_without_an_error(cli, files, tm
     assert "\x1b" not in result.stdout
     names = {os.path.basename(c.get("name"))
              for c in ET.parse(tmp_path / "r.xml").getroot().iter("testcase")}
-    assert names == {"bad\\xffname.blend", "esc[31mred.blend"}
+    assert names == {"bad\\xffname.blend", "esc\\x1b[31mred.blend"}
+
+
+def test_names_that_differ_only_by_characters_xml_cannot_hold_stay_apart_in_every_report(
+        cli, files, tmp_path):
+    """XML 1.0 cannot hold most control characters, even escaped: in the JUnit XML they are
+    spelled out as the table spells them (\\x01), so that "a\x01.blend", "a\x02.blend" and
+    "a.blend" are three test cases, not one name thrice; the JSON holds the names exactly."""
+    folder, _ = files
+    odd = tmp_path / "odd"
+    odd.mkdir()
+    names = ["a\x01.blend", "a\x02.blend", "a.blend", "b\x7f.blend", "b.blend"]
+    for name in names:
+        shutil.copy(folder / "good.blend", odd / name)
+    result = cli.run(odd, "--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert sorted(_rows(_report(tmp_path / "r.json"))) == sorted(names)
+    spelled = ["a\\x01.blend", "a\\x02.blend", "a.blend", "b\\x7f.blend", "b.blend"]
+    cases = ET.parse(tmp_path / "r.xml").getroot().iter("testcase")
+    assert sorted(os.path.basename(c.get("name")) for c in cases) == sorted(spelled)
+    table = [line.split()[0] for line in result.stdout.splitlines() if ".blend " in line]
+    assert sorted(os.path.basename(path) for path in table) == sorted(spelled), result.stdout
 
 
 def test_progress_prints_odd_file_names_escaped_one_line_each(cli, files, tmp_path):
