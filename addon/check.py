@@ -13,10 +13,11 @@ of the view layer (or only those in --collection), read as the operator reads th
 split_selection / read_lines / solve code). Objects disabled in viewports (their own monitor
 icon, or one on every collection holding them) are left out, even when another object's
 parent, constraint or Boolean modifier makes Blender evaluate them; so are collection
-instances, which are not expanded; each is a note. A file with linked libraries that cannot
-be found, or linked objects that their libraries no longer hold, is an error. Objects are
-named by Object.name_full (a linked one carries its library: "Cone [lib.blend]"), in the
-counts and expectations too.
+instances, and what any instancer places (a collection instance, particles, Geometry Nodes):
+instances are not expanded, as the operator does not read them; each is a note. A file with
+linked libraries that cannot be found, or linked objects that their libraries no longer hold,
+is an error. Objects are named by Object.name_full (a linked one carries its library:
+"Cone [lib.blend]"), in the counts and expectations too.
 The analytic hits are compared with Blender's mesh raycast through addon.raycast.verify_pairs
 (its faceting-aware tolerance, times --tolerance-scale; spots, cone empties and marked cones
 against a proxy of --proxy-sides sides), and their counts per cone with the scene's stored
@@ -1064,6 +1065,7 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
         # Blender noticed Python in the file that would have run if scripts were trusted.
         notes.append(f"its Python was not run ({bpy.app.autoexec_fail_message[:80]})")
     notes += [f"skipped {count} {reason}" for reason, count in sorted(skipped.items())]
+    notes += _instances_note(depsgraph, names)
     row.update(cones=len(cones), lines=sum(len(b) for b in batches), hits=0, raycast_hits=0,
                grazing=0)
     counts = {c.obj_name: 0 for c in cones}
@@ -1092,6 +1094,24 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
                    marker_type=options["marker_type"])
     if unreadable is not None:
         raise unreadable
+
+
+def _instances_note(depsgraph, enabled: set[str]) -> list[str]:
+    """The note on the objects that instancers place (collection instances, particle systems,
+    Geometry Nodes, vertex and face instancing), if any: the operator does not read them, so
+    neither does the checker (a stored count is a count of the operator's markers), and a cone
+    or line among them is not checked. Said, so that a pass is not taken for theirs."""
+    made = collections.Counter()
+    for instance in depsgraph.object_instances:
+        if instance.is_instance:
+            made[instance.parent.original.name_full] += 1
+    made = {name: count for name, count in made.items() if name in enabled}
+    if not made:
+        return []
+    count, names = sum(made.values()), sorted(made)
+    listed = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+    return [f"not checked: {count} instanced object{'s' if count != 1 else ''} (made by "
+            f"{listed}; instances are not expanded)"]
 
 
 def _collection(bpy, scene, name):

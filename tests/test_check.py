@@ -1192,6 +1192,27 @@ def test_collection_instances_are_not_lines_and_are_noted(cli, tricky, tmp_path)
     assert "skipped 1 collection instances (not expanded)" in result.stdout
 
 
+def test_objects_that_particles_nodes_or_vertex_instancing_place_are_said_to_be_unchecked(
+        cli, tricky, tmp_path):
+    """Like a collection instance's, the cones they place are not checked (the operator does
+    not read them either): the row says so, rather than passing on fewer cones unsaid."""
+    result = cli.run(tricky / "instancers.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    # Cone, Spot, VertCone; Lines (4), Pointer, the planes of Emitter and Verts (4 each).
+    assert (row["cones"], row["lines"], row["hits"]) == (3, 13, 8)
+    assert ("pass (not checked: 18 instanced objects (made by Emitter, Nodes, Verts; "
+            "instances are not expanded))") in result.stdout
+
+
+def test_a_collection_instance_outside_the_collection_checked_is_still_noted(cli, tricky,
+                                                                             tmp_path):
+    # The cones come from the whole scene, the instance's cone too, were it read.
+    result = cli.run(tricky / "instanced.blend", "--collection", "Beams")
+    assert "(not checked: 1 instanced object (made by RigInstance; instances are not " \
+        "expanded))" in result.stdout, result.stdout + result.stderr
+
+
 def test_a_file_with_several_scenes_names_the_one_checked(cli, tricky):
     result = cli.run(tricky / "two_scenes.blend")
     assert result.returncode == 0, result.stdout + result.stderr

@@ -20,6 +20,12 @@ Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"C
   along +Z enter its infinite cone high up). Expected as good.blend.
 - instanced.blend: plus an empty instancing a collection that holds another cone; the empty,
   at (0.2, 0, -5), would cross the cone twice as a ray along +Z. Expected as good.blend.
+- instancers.blend: plus, far off at x >= 100, where no line or cone of good.blend's reaches,
+  three other kinds of instancer, each placing a cone that is in no collection of the scene:
+  "Emitter", a plane with a hair particle system of 10 particles rendered as "HairCone";
+  "Nodes", a plane whose Geometry Nodes put "NodeCone" on each of its 4 vertices as an
+  instance; "Verts", a plane instancing its child "VertCone" (a cone empty far from every line,
+  checked itself) at its 4 vertices. Expected as good.blend, with "VertCone": 0.
 - two_scenes.blend: good.blend's scene "Layout", active, and an empty scene "Edit".
 - name_clash.blend: a local "Cone" at (5, 0, 0) and a linked "Cone" (64 sides, radius 2,
   depth 3, at the origin) from lib/asset_lib.blend, and "Beam", one edge along x at z = 0
@@ -89,6 +95,56 @@ def instanced(out):
     scenes.move_to_collection(scenes.add_cone("RigCone", location=(0, 0, 5)), rig)
     scenes.add_collection_instance("RigInstance", rig, location=(0.2, 0, -5))
     scenes.save(os.path.join(out, "instanced.blend"), EXPECTED)
+
+
+def _plane(name, x):
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([(x, 0, 0), (x + 1, 0, 0), (x + 1, 1, 0), (x, 1, 0)], [], [(0, 1, 2, 3)])
+    return scenes.link(bpy.data.objects.new(name, mesh))
+
+
+def _unlinked_cone(name):
+    cone = scenes.add_cone(name)
+    bpy.context.scene.collection.objects.unlink(cone)
+    # A particle system's instance object is no user of it: saved without one, it is dropped.
+    cone.use_fake_user = True
+    return cone
+
+
+def _instancing_nodes(obj, instanced):
+    """A Geometry Nodes modifier on obj putting instanced (as an instance) on each vertex."""
+    tree = bpy.data.node_groups.new("Instancing", "GeometryNodeTree")
+    if hasattr(tree, "interface"):  # 4.0 on
+        for in_out in ("INPUT", "OUTPUT"):
+            tree.interface.new_socket("Geometry", in_out=in_out,
+                                      socket_type="NodeSocketGeometry")
+    else:
+        tree.inputs.new("NodeSocketGeometry", "Geometry")
+        tree.outputs.new("NodeSocketGeometry", "Geometry")
+    group_in = tree.nodes.new("NodeGroupInput")
+    group_out = tree.nodes.new("NodeGroupOutput")
+    info = tree.nodes.new("GeometryNodeObjectInfo")
+    info.inputs["Object"].default_value = instanced
+    info.inputs["As Instance"].default_value = True
+    on_points = tree.nodes.new("GeometryNodeInstanceOnPoints")
+    tree.links.new(group_in.outputs[0], on_points.inputs["Points"])
+    tree.links.new(info.outputs["Geometry"], on_points.inputs["Instance"])
+    tree.links.new(on_points.outputs[0], group_out.inputs[0])
+    obj.modifiers.new("Instancing", "NODES").node_group = tree
+
+
+def instancers(out):
+    scene_with_cones()
+    emitter = _plane("Emitter", 100)
+    settings = emitter.modifiers.new("Hair", "PARTICLE_SYSTEM").particle_system.settings
+    settings.type, settings.count, settings.hair_length = "HAIR", 10, 0.1
+    settings.render_type, settings.instance_object = "OBJECT", _unlinked_cone("HairCone")
+    _instancing_nodes(_plane("Nodes", 110), _unlinked_cone("NodeCone"))
+    verts = _plane("Verts", 120)
+    child = scenes.add_empty("VertCone", display_type="CONE", size=0.1, location=(120, 5, 5))
+    child.parent, verts.instance_type = verts, "VERTS"
+    bpy.context.view_layer.update()
+    scenes.save(os.path.join(out, "instancers.blend"), {**EXPECTED, "VertCone": 0})
 
 
 def two_scenes(out):
@@ -182,7 +238,7 @@ def nested(out):
 
 def main(out):
     os.makedirs(out, exist_ok=True)
-    for build in (disabled, depended_on, instanced, two_scenes, name_clash, linked_set,
+    for build in (disabled, depended_on, instanced, instancers, two_scenes, name_clash, linked_set,
                   missing_library, object_gone, nested):
         build(out)
 
