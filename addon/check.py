@@ -450,7 +450,8 @@ def _check(args) -> int:
     unfinished = [report.error_row(UNFINISHED, "the run did not finish: it was killed before "
                                    "it could write its reports")]
     for path, write in ((args.json, report.write_json), (args.junit, report.write_junit)):
-        if path:
+        # Not into a pipe or a device: its reader would take it for the run's report.
+        if path and not report.is_stream(path):
             with contextlib.suppress(OSError):  # said at the end, when the reports are written
                 write(path, unfinished)
     rows: list[dict | None] = [row for _, _, row in items]
@@ -579,6 +580,8 @@ def _report_path_problem(args) -> str | None:
             return f"{flag} {path}: is a folder, not a file"
         if report.read_only(path):
             return f"{flag} {path}: is a read-only file (it is left as it is)"
+        if report.is_stream(path):
+            continue  # written into: its folder (/dev) need not be writable
         problem = _folder_problem(os.path.dirname(os.path.abspath(path)))
         if problem:
             return f"{flag} {path}: {problem}"

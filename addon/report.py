@@ -19,6 +19,7 @@ import json
 import math
 import os
 import re
+import stat
 import xml.etree.ElementTree as ET
 
 ROW_KEYS = ("path", "status", "error", "cones", "lines", "hits", "raycast_hits",
@@ -156,9 +157,25 @@ def read_only(path: str) -> bool:
     return not (mode & 0o222 and os.access(path, os.W_OK))
 
 
+def is_stream(path: str) -> bool:
+    """Whether path leads to something that is neither a file nor a folder: a device or a pipe
+    (/dev/stdout, /dev/null, a FIFO), which a report is written into."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
 def _write_atomically(path: str, text: str) -> None:
     if read_only(path):
         raise PermissionError(errno.EACCES, "it is a read-only file (left as it is)", path)
+    if is_stream(path):
+        # As a shell's > does: a file renamed over /dev/stdout (a link) or /dev/null would
+        # replace it, for root, and no one else may write in /dev.
+        with open(path, "w", encoding="utf-8") as f:
+            f.write(text)
+        return
     # A reader (a CI step, a merge of shards) never sees half a report.
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)

@@ -12,8 +12,10 @@ import json
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
+import threading
 import time
 import xml.etree.ElementTree as ET
 
@@ -1442,6 +1444,28 @@ def test_a_report_made_read_only_during_the_run_is_an_error_and_left_as_it_was(t
             write(str(kept), rows)
         assert kept.read_text() == "kept\n"
         assert not list(tmp_path.glob("*.partial"))
+
+
+def test_a_report_into_a_pipe_or_a_device_is_written_into_it_not_renamed_over_it(cli, files,
+                                                                                 tmp_path):
+    """--json FIFO, --junit /dev/stdout (here a link to it, as /dev/stdout is: as root, the
+    write-and-rename of a report replaced the real one, and /dev/full or /dev/null, with a
+    regular file). Written into, once: no "(run unfinished)" report first."""
+    folder, _ = files
+    fifo = tmp_path / "r.json"
+    os.mkfifo(fifo)
+    stdout = tmp_path / "stdout"
+    os.symlink("/proc/self/fd/1", stdout)
+    read = []
+    reader = threading.Thread(target=lambda: read.append(fifo.read_text()), daemon=True)
+    reader.start()
+    result = cli.run(folder / "good.blend", "--json", fifo, "--junit", stdout)
+    reader.join(timeout=10)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode) and os.readlink(stdout) == "/proc/self/fd/1"
+    assert read and json.loads(read[0])["summary"]["passed"] == 1, read
+    xml = result.stdout[result.stdout.index("<?xml"):]
+    assert ET.fromstring(xml.split("\n", 1)[1]).get("tests") == "1"
 
 
 def test_a_report_that_fails_to_write_costs_neither_the_other_nor_a_traceback(cli, files,
