@@ -201,6 +201,7 @@ def _positive(kind, *, least=None, finite=False):
             raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
         return value
 
+    parse.__name__ = kind.__name__  # argparse's "invalid int value", not "invalid parse value"
     return parse
 
 

@@ -767,6 +767,16 @@ def test_help_and_usage_errors(cli):
         assert "Traceback" not in refused.stderr and "x.blend" not in refused.stdout
 
 
+def test_a_number_option_given_no_number_says_which_number_it_wants(cli):
+    # Not "invalid parse value" (argparse names the parsing function).
+    for flag, value, kind in (("--jobs", "abc", "int"), ("--proxy-sides", "2.5", "int"),
+                              ("--tolerance-scale", "x", "float"), ("--timeout", "", "float")):
+        refused = cli.run("x.blend", flag, value)
+        assert refused.returncode == 2
+        assert f"argument {flag}: invalid {kind} value: {value!r}" in refused.stderr, (
+            refused.stderr)
+
+
 def test_a_crash_on_one_file_costs_only_that_file(tmp_path):
     """Blender 3.4 segfaults reading a mesh written by Blender 4.x: a real crash to survive."""
     blender = _invocation("blender")
