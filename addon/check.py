@@ -987,6 +987,10 @@ def check_file(path: str, options: dict, *, display: str | None = None,
     try:
         if not os.access(path, os.R_OK):
             raise CheckError("not readable (permission denied)")
+        if os.path.getsize(path) == 0:
+            # A copy that failed halfway: Blender's "File format is not supported" would send
+            # the user to its format.
+            raise CheckError("empty file (0 bytes)")
         bpy.context.preferences.filepaths.use_scripts_auto_execute = False
         try:
             bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)

@@ -196,6 +196,13 @@ def test_broken_inputs_are_error_rows_and_the_rest_is_still_checked(cli, files, 
     assert len(errors) == 3
 
 
+def test_an_empty_file_is_an_error_saying_so(cli, tmp_path):
+    (tmp_path / "empty.blend").write_bytes(b"")
+    result = cli.run(tmp_path / "empty.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert _report(tmp_path / "r.json")["files"][0]["error"] == "empty file (0 bytes)"
+
+
 def test_an_error_outranks_a_fail_in_the_exit_code(cli, files, tmp_path):
     folder, _ = files
     result = cli.run(folder / "failing.blend", folder / "truncated.blend")
