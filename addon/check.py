@@ -80,8 +80,10 @@ if __name__ == "__main__" and not __package__:
 import argparse  # noqa: E402 - after the bootstrap above
 import collections  # noqa: E402
 import contextlib  # noqa: E402
+import gzip  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
+import re  # noqa: E402
 import selectors  # noqa: E402
 import signal  # noqa: E402
 import stat  # noqa: E402
@@ -89,6 +91,7 @@ import subprocess  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
+import zlib  # noqa: E402
 
 from . import report  # noqa: E402
 
@@ -118,6 +121,11 @@ REFUSED = "(run refused)"
 UNFINISHED = "(run unfinished)"
 # Rows that stand for a run, not a file: merge keeps each one.
 RUN_ROWS = (REFUSED, UNFINISHED)
+# The start of a .blend file, naming the Blender version that wrote it: "BLENDER-v405"
+# (pointer size, endianness, version 4.5) and from 5.0 "BLENDER17-01v0500" (header size,
+# format 1, endianness, version 5.0).
+BLEND_HEADER = re.compile(rb"BLENDER(?:[-_][vV](\d{3})|\d\d-\d\d[vV](\d{4}))")
+GZIP_MAGIC, ZSTD_MAGIC = b"\x1f\x8b", b"\x28\xb5\x2f\xfd"
 
 
 HELP_DESCRIPTION = """\
@@ -774,6 +782,7 @@ class _Worker:
         self.fd = read_fd
         self.buffer = b""
         self.ready = False
+        self.blender = None  # its Blender's version, once ready
         self.task = None
         self.since = time.monotonic()  # when it started, then when it got its file
         self.timed_out = False
@@ -880,7 +889,8 @@ class _Pool:
             if worker.task:
                 row = report.error_row(
                     worker.task["display"],
-                    f"the checker process ended while checking this file ({why})")
+                    f"the checker process ended while checking this file ({why})"
+                    + _newer_writer(worker.task["path"], worker.blender, "; it was "))
                 # The time it took (JUnit's): a file that timed out after 600 s took 600 s.
                 row["_seconds"] = time.monotonic() - worker.since
                 done(worker.task["index"], row)
@@ -907,7 +917,7 @@ class _Pool:
                         continue
                     for message in worker.messages(data):
                         if message.get("ready"):
-                            worker.ready = True
+                            worker.ready, worker.blender = True, tuple(message["blender"])
                             failed_starts = 0
                             feed(worker)
                             continue
@@ -950,7 +960,7 @@ def _worker(options: dict, result_fd: int | None) -> int:
     from . import register
 
     register()
-    out.write(json.dumps({"ready": True}) + "\n")
+    out.write(json.dumps({"ready": True, "blender": list(bpy.app.version)}) + "\n")
     out.flush()
     tasks = (json.loads(line) for line in sys.stdin if line.strip())
     for task in tasks:
@@ -992,12 +1002,17 @@ def check_file(path: str, options: dict, *, display: str | None = None,
             # the user to its format.
             raise CheckError("empty file (0 bytes)")
         bpy.context.preferences.filepaths.use_scripts_auto_execute = False
+        newer = _newer_writer(path, bpy.app.version)
         try:
             bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
         except RuntimeError as exc:
-            raise CheckError(_blender_message(exc)) from None
+            raise CheckError(_blender_message(exc) + (f"; it was {newer}" if newer else "")
+                             ) from None
         _leave_edit_mode(bpy)
         _check_scene(bpy, row, options, markers, expectations, path)
+        if newer and row["status"] != "error":
+            # Read, but maybe not all of it: Blender warns of loss of data in such a file.
+            row["_note"] = "; ".join(filter(None, (newer, row["_note"])))
     except CheckError as exc:
         row.update(status="error", error=str(exc))
     except Exception as exc:
@@ -1005,6 +1020,58 @@ def check_file(path: str, options: dict, *, display: str | None = None,
         row.update(status="error", error=f"checker failed: {type(exc).__name__}: {exc}")
     row["_seconds"] = time.perf_counter() - started
     return report.clean(row)
+
+
+def _newer_writer(path: str, blender, prefix: str = "") -> str:
+    """"written by Blender X.Y, newer than this Blender A.B.C" (after prefix) when the file's
+    header names a newer Blender than blender (a version tuple), else "": a newer file can
+    crash an older Blender (4.x files crash 3.4) or be refused as "not a blend file" (5.0's),
+    which alone would send the user looking for a broken file."""
+    written = _written_by(path)
+    if written is None or blender is None or written <= tuple(blender[:2]):
+        return ""
+    return (f"{prefix}written by Blender {written[0]}.{written[1]}, newer than this Blender "
+            + ".".join(map(str, blender)))
+
+
+def _written_by(path: str) -> tuple[int, int] | None:
+    """The (major, minor) version of the Blender that wrote the .blend file at path, from its
+    header, also in a gzip or zstd compressed file; None when it cannot be told."""
+    try:
+        with open(path, "rb") as f:
+            start = f.read(64)
+        if start.startswith(GZIP_MAGIC):
+            with gzip.open(path) as f:
+                start = f.read(32)
+        elif start.startswith(ZSTD_MAGIC):
+            start = _zstd_start(start)
+    # A broken file is for Blender to name (gzip.BadGzipFile is an OSError; IndexError: a
+    # zstd frame cut short).
+    except (OSError, EOFError, zlib.error, IndexError):
+        return None
+    found = BLEND_HEADER.match(start)
+    if not found:
+        return None
+    version = int(found[1] or found[2])
+    return version // 100, version % 100
+
+
+def _zstd_start(data: bytes) -> bytes:
+    """The first bytes of what a zstd frame holds, if its first block keeps them as they are:
+    a raw block, or a compressed one whose literals are raw, as in the small first frame that
+    Blender 4.5 and 5.0 write (the first bytes of a frame are always literals: there is
+    nothing before them to repeat). Else b"": Python has no zstd before 3.14, and 3.4 to 4.2
+    compress the header with what follows (no supported Blender is older than they are)."""
+    descriptor = data[4]
+    single, sizes = descriptor >> 5 & 1, (0, 2, 4, 8)[descriptor >> 6]
+    at = 5 + (1 - single) + (0, 1, 2, 4)[descriptor & 3] + (sizes or single)
+    block = int.from_bytes(data[at:at + 3], "little")
+    at += 3
+    if block >> 1 & 3 == 0:  # a raw block
+        return data[at:]
+    if block >> 1 & 3 != 2 or data[at] & 3 != 0:  # not compressed, or literals not raw
+        return b""
+    return data[at + (1, 2, 1, 3)[data[at] >> 2 & 3]:]
 
 
 def _leave_edit_mode(bpy):

@@ -7,6 +7,7 @@ Every test runs the CLI in a subprocess, once per invocation that exists here:
 The test files are built by that same Blender (tests/hostile/make_files.py), in a temp folder.
 """
 
+import gzip
 import hashlib
 import json
 import os
@@ -810,7 +811,63 @@ def test_a_crash_on_one_file_costs_only_that_file(tmp_path):
         assert "not a blend file" in error
     else:
         assert "SIGSEGV" in error
+    # Either alone would send the user looking for a broken file.
+    assert error.endswith(f"; it was written by Blender {bpy.app.version[0]}."
+                          f"{bpy.app.version[1]}, newer than this Blender "
+                          f"{version.split()[1]}"), error
     assert rows["good.blend"]["status"] == rows["hostile.blend"]["status"] == "pass"
+
+
+# Writes FILE's scene uncompressed to OUT and zstd-compressed to OUT_ZSTD, and prints the
+# version of the Blender that did.
+RESAVE = """\
+import sys, bpy
+path, out, out_zstd = sys.argv[sys.argv.index("--") + 1:]
+bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
+bpy.ops.wm.save_as_mainfile(filepath=out, compress=False, copy=True)
+bpy.ops.wm.save_as_mainfile(filepath=out_zstd, compress=True, copy=True)
+print("version", *bpy.app.version)
+"""
+
+
+def test_a_file_from_a_newer_blender_says_which_blender_wrote_it(cli, files, tmp_path):
+    """good.blend with its header saying a newer Blender wrote it (plain and gzip-compressed:
+    Blender reads both) is checked, with a note; a newer file that Blender cannot read is an
+    error naming the Blender that wrote it; a zstd-compressed file's writer is read too."""
+    from addon import check
+
+    folder, _ = files
+    script = tmp_path / "resave.py"
+    script.write_text(RESAVE)
+    plain, compressed = tmp_path / "plain.blend", tmp_path / "zstd.blend"
+    made = cli.run_script(str(script), *([] if cli.script_sep else ["--"]),
+                          str(folder / "good.blend"), str(plain), str(compressed))
+    version = next(line.split()[1:] for line in made.stdout.splitlines()
+                   if line.startswith("version "))
+    major_minor = (int(version[0]), int(version[1]))
+    if major_minor >= (4, 5):
+        # Its header in a small first frame, as is; 3.4 to 4.2 compress it with the rest.
+        assert check._written_by(str(compressed)) == major_minor
+    data = plain.read_bytes()
+    found = check.BLEND_HEADER.match(data)
+    digits = 1 if found[1] else 2
+    future = data[:found.start(digits)] + b"9" * len(found[digits]) + data[found.end(digits):]
+    (tmp_path / "future.blend").write_bytes(future)
+    (tmp_path / "future_gzip.blend").write_bytes(gzip.compress(future))
+    (tmp_path / "unreadable.blend").write_bytes(b"BLENDER17-01v9900" + bytes(256))
+    result = cli.run(tmp_path / "future.blend", tmp_path / "future_gzip.blend",
+                     tmp_path / "unreadable.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    rows = _rows(_report(tmp_path / "r.json"))
+    this = "newer than this Blender " + ".".join(version)
+    written = "9.99" if found[1] else "99.0"
+    for name in ("future.blend", "future_gzip.blend"):
+        assert rows[name]["status"] == "pass" and rows[name]["hits"] == 8, rows[name]
+        assert f"{name}  " in result.stdout  # its row, and its note:
+    assert result.stdout.count(f"pass (written by Blender {written}, {this})") == 2, (
+        result.stdout)
+    assert rows["unreadable.blend"]["error"].endswith(
+        f"; it was written by Blender 99.0, {this}"), rows["unreadable.blend"]
 
 
 def test_timeout_has_a_default():
