@@ -1344,6 +1344,10 @@ def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_t
     file checked replaces the open one)."""
     if os.path.exists(target) and os.path.samefile(target, original):
         raise CheckError(f"refusing to overwrite the original with a copy: {target}")
+    if report.read_only(target):
+        # Blender's save renames a new file over it, which the folder's permission allows.
+        raise CheckError(f"could not write the copy {target}: it is a read-only file (left as "
+                         "it is)")
     try:
         os.makedirs(os.path.dirname(target), exist_ok=True)
     except OSError as exc:

@@ -1454,6 +1454,26 @@ def test_a_copy_that_cannot_be_written_is_refused_early_or_named_in_its_row(cli,
     assert rows[1]["status"] == "pass" and (tmp_path / "out" / "b" / "scene.blend").exists()
 
 
+def test_a_copy_onto_a_read_only_file_is_its_files_error_and_leaves_it_as_it_was(
+        cli, files, tmp_path):
+    # As for a report: Blender's save writes a new file and renames it over the old one.
+    folder, _ = files
+    scene = tmp_path / "in" / "scene.blend"
+    scene.parent.mkdir()
+    shutil.copy(folder / "good.blend", scene)
+    for target, flags in ((tmp_path / "in" / "scene.expected.blend", ["--write-expectations"]),
+                          (tmp_path / "out" / "scene.blend", ["--save-markers",
+                                                              tmp_path / "out"])):
+        target.parent.mkdir(exist_ok=True)
+        target.write_text("kept")
+        target.chmod(0o444)
+        result = cli.run(scene, *flags, "--json", tmp_path / "r.json")
+        assert result.returncode == 2, result.stdout + result.stderr
+        assert _report(tmp_path / "r.json")["files"][0]["error"] == (
+            f"could not write the copy {target}: it is a read-only file (left as it is)")
+        assert target.read_text() == "kept"
+
+
 def test_empty_paths_are_usage_errors(cli, files, tmp_path):
     folder, _ = files
     good = folder / "good.blend"
