@@ -14,10 +14,12 @@ out of the JSON, so a merged report (read back from JSON) simply has no notes or
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
 import re
+import stat
 import xml.etree.ElementTree as ET
 
 ROW_KEYS = ("path", "status", "error", "cones", "lines", "hits", "raycast_hits",
@@ -143,7 +145,37 @@ def _row_problem(row) -> str | None:
     return None
 
 
+def read_only(path: str) -> bool:
+    """Whether path is an existing file that is not to be written: this process may not write
+    it, or its mode gives nobody write permission (0444). The rename of _write_atomically
+    needs only the folder's permission, and root may write any file: a report that someone
+    made read-only would be replaced."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not (mode & 0o222 and os.access(path, os.W_OK))
+
+
+def is_stream(path: str) -> bool:
+    """Whether path leads to something that is neither a file nor a folder: a device or a pipe
+    (/dev/stdout, /dev/null, a FIFO), which a report is written into."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
 def _write_atomically(path: str, text: str) -> None:
+    if read_only(path):
+        raise PermissionError(errno.EACCES, "it is a read-only file (left as it is)", path)
+    if is_stream(path):
+        # As a shell's > does: a file renamed over /dev/stdout (a link) or /dev/null would
+        # replace it, for root, and no one else may write in /dev.
+        with open(path, "w", encoding="utf-8") as f:
+            f.write(text)
+        return
     # A reader (a CI step, a merge of shards) never sees half a report.
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
@@ -244,8 +276,12 @@ class Table:
 
 def printable(text: str) -> str:
     # One line per file, and nothing a terminal would act on (an escape sequence in a name).
-    return CONTROL.sub(lambda m: m[0].encode("unicode_escape").decode("ascii"),
-                       displayable(text))
+    return CONTROL.sub(_spelled_out, displayable(text))
+
+
+def _spelled_out(match) -> str:
+    # As Python spells it in a string: \x01, \n, \uffff.
+    return match[0].encode("unicode_escape").decode("ascii")
 
 
 # --------------------------------------------------------------------------------------- JUnit
@@ -253,15 +289,18 @@ def printable(text: str) -> str:
 
 def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> None:
     """One test case per file (classname "cone_hits.check") and one per failing cone of a file
-    (classname: the file), so a CI's test view lists both the broken files and the cones."""
+    (classname: the file), so a CI's test view lists both the broken files and the cones.
+
+    Their names are the table's (printable()): control characters spelled out, so that names
+    differing only by one (which XML cannot hold, or a CI's view would not show) stay apart."""
     suite = ET.Element("testsuite", name=name)
     cases = failures = errors = 0
     total_time = 0.0
     for row in rows:
         seconds = row.get("_seconds") or 0.0
         total_time += seconds
-        case = ET.SubElement(suite, "testcase", classname="cone_hits.check", name=row["path"],
-                             time=f"{seconds:.3f}")
+        case = ET.SubElement(suite, "testcase", classname="cone_hits.check",
+                             name=printable(row["path"]), time=f"{seconds:.3f}")
         cases += 1
         if row["status"] == "error":
             errors += 1
@@ -278,8 +317,8 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
         for mismatch in row["mismatches"]:
             by_cone.setdefault(mismatch["cone"], []).append(mismatch)
         for cone, mismatches in by_cone.items():
-            cone_case = ET.SubElement(suite, "testcase", classname=row["path"],
-                                      name=f"cone {cone}", time="0")
+            cone_case = ET.SubElement(suite, "testcase", classname=printable(row["path"]),
+                                      name=printable(f"cone {cone}"), time="0")
             ET.SubElement(cone_case, "failure", message=mismatches[0]["message"],
                           type="fail").text = "\n".join(
                 json.dumps(m, sort_keys=True) for m in mismatches)
@@ -302,8 +341,9 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
 
 
 def _xml(text):
-    # ElementTree escapes &, < and quotes but writes any character: drop those XML forbids.
-    return None if text is None else XML_FORBIDDEN.sub("", displayable(text))
+    # ElementTree escapes &, < and quotes but writes any character: spell out those that XML
+    # forbids (dropped, "a\x01" and "a\x02" would both read "a").
+    return None if text is None else XML_FORBIDDEN.sub(_spelled_out, displayable(text))
 
 
 def clean(value):

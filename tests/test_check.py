@@ -7,13 +7,16 @@ Every test runs the CLI in a subprocess, once per invocation that exists here:
 The test files are built by that same Blender (tests/hostile/make_files.py), in a temp folder.
 """
 
+import gzip
 import hashlib
 import json
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
+import threading
 import time
 import xml.etree.ElementTree as ET
 
@@ -192,6 +195,13 @@ def test_broken_inputs_are_error_rows_and_the_rest_is_still_checked(cli, files, 
     errors = [c for c in ET.parse(tmp_path / "r.xml").getroot().iter("testcase")
               if c.find("error") is not None]
     assert len(errors) == 3
+
+
+def test_an_empty_file_is_an_error_saying_so(cli, tmp_path):
+    (tmp_path / "empty.blend").write_bytes(b"")
+    result = cli.run(tmp_path / "empty.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert _report(tmp_path / "r.json")["files"][0]["error"] == "empty file (0 bytes)"
 
 
 def test_an_error_outranks_a_fail_in_the_exit_code(cli, files, tmp_path):
@@ -765,6 +775,16 @@ def test_help_and_usage_errors(cli):
         assert "Traceback" not in refused.stderr and "x.blend" not in refused.stdout
 
 
+def test_a_number_option_given_no_number_says_which_number_it_wants(cli):
+    # Not "invalid parse value" (argparse names the parsing function).
+    for flag, value, kind in (("--jobs", "abc", "int"), ("--proxy-sides", "2.5", "int"),
+                              ("--tolerance-scale", "x", "float"), ("--timeout", "", "float")):
+        refused = cli.run("x.blend", flag, value)
+        assert refused.returncode == 2
+        assert f"argument {flag}: invalid {kind} value: {value!r}" in refused.stderr, (
+            refused.stderr)
+
+
 def test_a_crash_on_one_file_costs_only_that_file(tmp_path):
     """Blender 3.4 segfaults reading a mesh written by Blender 4.x: a real crash to survive."""
     blender = _invocation("blender")
@@ -791,7 +811,63 @@ def test_a_crash_on_one_file_costs_only_that_file(tmp_path):
         assert "not a blend file" in error
     else:
         assert "SIGSEGV" in error
+    # Either alone would send the user looking for a broken file.
+    assert error.endswith(f"; it was written by Blender {bpy.app.version[0]}."
+                          f"{bpy.app.version[1]}, newer than this Blender "
+                          f"{version.split()[1]}"), error
     assert rows["good.blend"]["status"] == rows["hostile.blend"]["status"] == "pass"
+
+
+# Writes FILE's scene uncompressed to OUT and zstd-compressed to OUT_ZSTD, and prints the
+# version of the Blender that did.
+RESAVE = """\
+import sys, bpy
+path, out, out_zstd = sys.argv[sys.argv.index("--") + 1:]
+bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
+bpy.ops.wm.save_as_mainfile(filepath=out, compress=False, copy=True)
+bpy.ops.wm.save_as_mainfile(filepath=out_zstd, compress=True, copy=True)
+print("version", *bpy.app.version)
+"""
+
+
+def test_a_file_from_a_newer_blender_says_which_blender_wrote_it(cli, files, tmp_path):
+    """good.blend with its header saying a newer Blender wrote it (plain and gzip-compressed:
+    Blender reads both) is checked, with a note; a newer file that Blender cannot read is an
+    error naming the Blender that wrote it; a zstd-compressed file's writer is read too."""
+    from addon import check
+
+    folder, _ = files
+    script = tmp_path / "resave.py"
+    script.write_text(RESAVE)
+    plain, compressed = tmp_path / "plain.blend", tmp_path / "zstd.blend"
+    made = cli.run_script(str(script), *([] if cli.script_sep else ["--"]),
+                          str(folder / "good.blend"), str(plain), str(compressed))
+    version = next(line.split()[1:] for line in made.stdout.splitlines()
+                   if line.startswith("version "))
+    major_minor = (int(version[0]), int(version[1]))
+    if major_minor >= (4, 5):
+        # Its header in a small first frame, as is; 3.4 to 4.2 compress it with the rest.
+        assert check._written_by(str(compressed)) == major_minor
+    data = plain.read_bytes()
+    found = check.BLEND_HEADER.match(data)
+    digits = 1 if found[1] else 2
+    future = data[:found.start(digits)] + b"9" * len(found[digits]) + data[found.end(digits):]
+    (tmp_path / "future.blend").write_bytes(future)
+    (tmp_path / "future_gzip.blend").write_bytes(gzip.compress(future))
+    (tmp_path / "unreadable.blend").write_bytes(b"BLENDER17-01v9900" + bytes(256))
+    result = cli.run(tmp_path / "future.blend", tmp_path / "future_gzip.blend",
+                     tmp_path / "unreadable.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 2, result.stdout + result.stderr
+    rows = _rows(_report(tmp_path / "r.json"))
+    this = "newer than this Blender " + ".".join(version)
+    written = "9.99" if found[1] else "99.0"
+    for name in ("future.blend", "future_gzip.blend"):
+        assert rows[name]["status"] == "pass" and rows[name]["hits"] == 8, rows[name]
+        assert f"{name}  " in result.stdout  # its row, and its note:
+    assert result.stdout.count(f"pass (written by Blender {written}, {this})") == 2, (
+        result.stdout)
+    assert rows["unreadable.blend"]["error"].endswith(
+        f"; it was written by Blender 99.0, {this}"), rows["unreadable.blend"]
 
 
 def test_timeout_has_a_default():
@@ -915,7 +991,28 @@ def test_odd_file_names_are_reported_and_printed_without_an_error(cli, files, tm
     assert "\x1b" not in result.stdout
     names = {os.path.basename(c.get("name"))
              for c in ET.parse(tmp_path / "r.xml").getroot().iter("testcase")}
-    assert names == {"bad\\xffname.blend", "esc[31mred.blend"}
+    assert names == {"bad\\xffname.blend", "esc\\x1b[31mred.blend"}
+
+
+def test_names_that_differ_only_by_characters_xml_cannot_hold_stay_apart_in_every_report(
+        cli, files, tmp_path):
+    """XML 1.0 cannot hold most control characters, even escaped: in the JUnit XML they are
+    spelled out as the table spells them (\\x01), so that "a\x01.blend", "a\x02.blend" and
+    "a.blend" are three test cases, not one name thrice; the JSON holds the names exactly."""
+    folder, _ = files
+    odd = tmp_path / "odd"
+    odd.mkdir()
+    names = ["a\x01.blend", "a\x02.blend", "a.blend", "b\x7f.blend", "b.blend"]
+    for name in names:
+        shutil.copy(folder / "good.blend", odd / name)
+    result = cli.run(odd, "--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert sorted(_rows(_report(tmp_path / "r.json"))) == sorted(names)
+    spelled = ["a\\x01.blend", "a\\x02.blend", "a.blend", "b\\x7f.blend", "b.blend"]
+    cases = ET.parse(tmp_path / "r.xml").getroot().iter("testcase")
+    assert sorted(os.path.basename(c.get("name")) for c in cases) == sorted(spelled)
+    table = [line.split()[0] for line in result.stdout.splitlines() if ".blend " in line]
+    assert sorted(os.path.basename(path) for path in table) == sorted(spelled), result.stdout
 
 
 def test_progress_prints_odd_file_names_escaped_one_line_each(cli, files, tmp_path):
@@ -1171,6 +1268,27 @@ def test_collection_instances_are_not_lines_and_are_noted(cli, tricky, tmp_path)
     assert "skipped 1 collection instances (not expanded)" in result.stdout
 
 
+def test_objects_that_particles_nodes_or_vertex_instancing_place_are_said_to_be_unchecked(
+        cli, tricky, tmp_path):
+    """Like a collection instance's, the cones they place are not checked (the operator does
+    not read them either): the row says so, rather than passing on fewer cones unsaid."""
+    result = cli.run(tricky / "instancers.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    # Cone, Spot, VertCone; Lines (4), Pointer, the planes of Emitter and Verts (4 each).
+    assert (row["cones"], row["lines"], row["hits"]) == (3, 13, 8)
+    assert ("pass (not checked: 18 instanced objects (made by Emitter, Nodes, Verts; "
+            "instances are not expanded))") in result.stdout
+
+
+def test_a_collection_instance_outside_the_collection_checked_is_still_noted(cli, tricky,
+                                                                             tmp_path):
+    # The cones come from the whole scene, the instance's cone too, were it read.
+    result = cli.run(tricky / "instanced.blend", "--collection", "Beams")
+    assert "(not checked: 1 instanced object (made by RigInstance; instances are not " \
+        "expanded))" in result.stdout, result.stdout + result.stderr
+
+
 def test_a_file_with_several_scenes_names_the_one_checked(cli, tricky):
     result = cli.run(tricky / "two_scenes.blend")
     assert result.returncode == 0, result.stdout + result.stderr
@@ -1336,6 +1454,26 @@ def test_a_copy_that_cannot_be_written_is_refused_early_or_named_in_its_row(cli,
     assert rows[1]["status"] == "pass" and (tmp_path / "out" / "b" / "scene.blend").exists()
 
 
+def test_a_copy_onto_a_read_only_file_is_its_files_error_and_leaves_it_as_it_was(
+        cli, files, tmp_path):
+    # As for a report: Blender's save writes a new file and renames it over the old one.
+    folder, _ = files
+    scene = tmp_path / "in" / "scene.blend"
+    scene.parent.mkdir()
+    shutil.copy(folder / "good.blend", scene)
+    for target, flags in ((tmp_path / "in" / "scene.expected.blend", ["--write-expectations"]),
+                          (tmp_path / "out" / "scene.blend", ["--save-markers",
+                                                              tmp_path / "out"])):
+        target.parent.mkdir(exist_ok=True)
+        target.write_text("kept")
+        target.chmod(0o444)
+        result = cli.run(scene, *flags, "--json", tmp_path / "r.json")
+        assert result.returncode == 2, result.stdout + result.stderr
+        assert _report(tmp_path / "r.json")["files"][0]["error"] == (
+            f"could not write the copy {target}: it is a read-only file (left as it is)")
+        assert target.read_text() == "kept"
+
+
 def test_empty_paths_are_usage_errors(cli, files, tmp_path):
     folder, _ = files
     good = folder / "good.blend"
@@ -1366,6 +1504,62 @@ def test_report_paths_that_cannot_be_written_are_refused_before_the_run(cli, fil
     # A folder that does not exist yet is made, as before (a job array's reports/part-K.json).
     made = cli.run(folder / "good.blend", "--json", tmp_path / "new" / "r.json")
     assert made.returncode == 0 and _report(tmp_path / "new" / "r.json")["files"]
+
+
+def test_a_read_only_report_is_refused_before_the_run_and_left_as_it_was(cli, files, tmp_path):
+    """A report someone made read-only (mode 0444, in a folder that can be written, where the
+    write-and-rename of a report would replace it) is a usage error and stays as it was, also
+    for root, who may write any file; merge refuses it too."""
+    folder, _ = files
+    kept = tmp_path / "r.json"
+    kept.write_text("kept\n")
+    kept.chmod(0o444)
+    for flags in ([folder / "good.blend", "--json", kept, "--junit", tmp_path / "r.xml"],
+                  ["merge", tmp_path / "x.json", "--json", kept]):
+        result = cli.run(*flags)
+        assert result.returncode == 2, result.stdout + result.stderr
+        errors = [line for line in result.stderr.splitlines() if ": error: " in line]
+        assert len(errors) == 1 and errors[0].endswith(
+            f": error: --json {kept}: is a read-only file (it is left as it is)"), result.stderr
+        assert "file " not in result.stdout  # nothing was checked
+        assert kept.read_text() == "kept\n" and (kept.stat().st_mode & 0o777) == 0o444
+    assert not (tmp_path / "r.xml").exists()
+
+
+def test_a_report_made_read_only_during_the_run_is_an_error_and_left_as_it_was(tmp_path):
+    from addon import report
+
+    rows = [report.error_row("x.blend", "no such file or folder")]
+    for name, write in (("r.json", report.write_json), ("r.xml", report.write_junit)):
+        kept = tmp_path / name
+        kept.write_text("kept\n")
+        kept.chmod(0o444)
+        with pytest.raises(PermissionError, match="read-only"):
+            write(str(kept), rows)
+        assert kept.read_text() == "kept\n"
+        assert not list(tmp_path.glob("*.partial"))
+
+
+def test_a_report_into_a_pipe_or_a_device_is_written_into_it_not_renamed_over_it(cli, files,
+                                                                                 tmp_path):
+    """--json FIFO, --junit /dev/stdout (here a link to it, as /dev/stdout is: as root, the
+    write-and-rename of a report replaced the real one, and /dev/full or /dev/null, with a
+    regular file). Written into, once: no "(run unfinished)" report first."""
+    folder, _ = files
+    fifo = tmp_path / "r.json"
+    os.mkfifo(fifo)
+    stdout = tmp_path / "stdout"
+    os.symlink("/proc/self/fd/1", stdout)
+    read = []
+    reader = threading.Thread(target=lambda: read.append(fifo.read_text()), daemon=True)
+    reader.start()
+    result = cli.run(folder / "good.blend", "--json", fifo, "--junit", stdout)
+    reader.join(timeout=10)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode) and os.readlink(stdout) == "/proc/self/fd/1"
+    assert read and json.loads(read[0])["summary"]["passed"] == 1, read
+    xml = result.stdout[result.stdout.index("<?xml"):]
+    assert ET.fromstring(xml.split("\n", 1)[1]).get("tests") == "1"
 
 
 def test_a_report_that_fails_to_write_costs_neither_the_other_nor_a_traceback(cli, files,
