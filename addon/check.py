@@ -81,6 +81,7 @@ import argparse  # noqa: E402 - after the bootstrap above
 import collections  # noqa: E402
 import contextlib  # noqa: E402
 import gzip  # noqa: E402
+import importlib.util  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import re  # noqa: E402
@@ -175,6 +176,12 @@ def _command_line() -> list[str]:
         # Blender keeps its own arguments; the script's come after "--".
         return sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
     return sys.argv[1:]
+
+
+def _no_module(name: str) -> str:
+    return (f"this Python ({sys.executable}) has no {name} module: run the checker with a "
+            "Python that has the bpy wheel (./run check makes one: ~/.cache/cone-hits/bpy-4.5/"
+            "bin/python), or in Blender: blender --background --python addon/check.py -- FILES")
 
 
 def _prog() -> str:
@@ -337,6 +344,11 @@ def main(argv: list[str] | None = None) -> int:
         return _check(args)
     except SystemExit as exc:  # argparse: --help is 0, bad usage 2
         return exc.code if isinstance(exc.code, int) else 2
+    except ModuleNotFoundError as exc:
+        # numpy, which the options already need, missing from this Python: how to run the
+        # checker, not a traceback.
+        report.say(sys.stderr, f"{_prog()}: error: {_no_module(exc.name)}\n")
+        return 2
     except Exception:
         # Blender's --python exits 0 after an uncaught exception: never let one through.
         traceback.print_exc()
@@ -437,6 +449,10 @@ def _check(args) -> int:
     problem = _usage_problem(args)
     if problem:
         return _refuse(problem, args, files)
+    if not _in_blender_binary() and importlib.util.find_spec("bpy") is None:
+        # The checker processes are this Python: each file would be an error row that says
+        # only "No module named 'bpy'".
+        return _refuse(_no_module("bpy"), args, files)
     copies = _copy_paths(files, args)
     # Before any file is opened: a copy written over a file that another checker process is
     # reading, or two copies over each other, would silently corrupt the run.

@@ -1577,3 +1577,25 @@ def test_a_report_that_fails_to_write_costs_neither_the_other_nor_a_traceback(cl
     assert "1 passed" in result.stdout
     assert ET.parse(tmp_path / "r.xml").getroot().get("tests") == "1"
     assert not (tmp_path / "r.json").exists()
+
+
+@pytest.mark.parametrize("missing", ["bpy", "numpy"])
+def test_a_python_without_bpy_or_numpy_is_told_how_to_run_the_checker(missing, tmp_path):
+    """The checker processes are the checker's own Python: without bpy each file was an error
+    row ending in "No module named 'bpy'", without numpy the run was a traceback. Hiding the
+    module (sys.modules[name] = None makes it unimportable) stands for a plain system Python."""
+    if _inside_blender_binary():
+        pytest.skip("a Blender binary always has both")
+    out = tmp_path / "report.json"
+    hide = (f"import runpy, sys; sys.modules[{missing!r}] = None; "
+            f"sys.argv = ['check', 'sample_scenes', '--json', {str(out)!r}]; "
+            "runpy.run_module('addon.check', run_name='__main__')")
+    result = subprocess.run([sys.executable, "-c", hide], cwd=ROOT, capture_output=True,
+                            text=True, timeout=TIMEOUT)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert f"has no {missing} module" in result.stderr
+    assert "blender --background --python addon/check.py" in result.stderr
+    assert "Traceback" not in result.stderr
+    if missing == "bpy":  # numpy is needed to read the options, before any report is named
+        assert [(row["path"], row["error"][:20]) for row in _report(out)["files"]] == [
+            ("(run refused)", "the run was refused:")]
