@@ -881,12 +881,18 @@ def _finish(cone: Cone, g: _Rows):
     e_r1 = err_f(r1) / (2.0 * sq)
     e_r2 = err_f(r2) / (2.0 * sq)
     e_dbl = (err1 + np.abs(r_dbl) * err2) / np.abs(c2)
-    e_lin = err_f(r_lin) / (2.0 * np.abs(c1)) if linear.any() else np.zeros_like(c1)
-    # A case-4 root known to less than its own distance from the base is no root: within its
-    # error c1 may be 0 as well (case 5, the line beside a generator, or 6, on it), and a
-    # crossing put there could be anywhere (h = 2.5e8 on a cone of height 1, once its error
-    # widened the height test).
-    vague = linear & ~(e_lin < np.abs(r_lin))
+    e_lin = grown = np.zeros_like(c1)
+    if linear.any():
+        e_lin = err_f(r_lin) / (2.0 * np.abs(c1))
+        grown = e_lin - err_f(np.zeros_like(r_lin)) / (2.0 * np.abs(c1))
+    # A case-4 root whose error grows, from the base to the root, by more than that distance is
+    # no root: within its error c1 may be 0 as well (case 5, the line beside a generator, or 6,
+    # on it), and a crossing put there could be anywhere (h = 2.5e8 on a cone of height 1, once
+    # its error widened the height test). The error it would have at the base, the base point's
+    # own, does not count: a root at the base is no less a root (from 45 degrees on, a line
+    # parallel to a generator can pass the surface at its point nearest the vertex; judged by
+    # its whole error, the root there was vague and the line a generator).
+    vague = linear & ~(grown <= np.abs(r_lin))
     if vague.any():
         zero1 = zero1 | vague
         generator = zero2 & zero1 & zero0

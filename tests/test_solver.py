@@ -250,6 +250,26 @@ def test_parallel_to_a_generator_going_down_still_hits(place):
     assert_hits(solve(place, (-0.5, 0, 0), (-0.5, 0, -1), **INFINITE), Kind.CROSSING, [-0.5])
 
 
+# Found by construction: from a half-angle of 45 degrees on, a line parallel to a generator can
+# pass the surface at its point nearest the apex, where its root then is (here X = (k, 0, 1)
+# and the generator at azimuth acos(-1/k^2): X . d = 0). That root was known to less than its
+# distance of 0 from that point, and the line taken for a generator: a SEGMENT through the axis.
+@pytest.mark.parametrize("slope", [1.0, 2.0, 1e3])
+@pytest.mark.parametrize(("cone", "ts"), [
+    (INFINITE, [0.0]), ({"height": INF, "capped": False}, [0.0]), (FINITE, [0.0, 1.0]),
+    (OPEN, [0.0]), ({"height": 2.0, "h_min": 0.5}, [0.0, 1.0]),
+    ({"height": 2.0, "h_min": 0.5, "capped": False}, [0.0])])
+@pytest.mark.parametrize("up", [1.0, -1.0])
+def test_parallel_to_a_generator_through_its_point_nearest_the_apex_crosses_there(
+        place, slope, cone, ts, up):
+    # F = 2 (1 + k^2) t along the line: inside for t > 0; capped, it leaves through the base
+    # at h = 2, t = 1 (the frustums' top cap, at h = 1/2, is behind the crossing).
+    d = up * np.array([-1.0 / slope, math.sqrt(slope * slope - 1.0 / (slope * slope)), 1.0])
+    want = sorted(up * t for t in ts)
+    assert_hits(solve(place, (slope, 0, 1), d, angle=math.atan(slope), **cone), Kind.CROSSING,
+                want)
+
+
 # Found by review: 5e-5 rad off a generator, tilted out of its tangent plane (so not parallel
 # to it), a line crosses the side at t = 1 at a healthy angle and leaves ~1.8e4 away. From the
 # far midpoint of that chord the near crossing lost 1e-7, and its error bound took in segments
