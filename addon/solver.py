@@ -295,8 +295,9 @@ def intersect(cone: Cone, origins, directions, t_min=-math.inf, t_max=math.inf) 
     origins, directions: shape (3,) or (N, 3) (a (3,) one is shared by all rows); directions of
     any non-zero length. t_min, t_max: scalars or (N,) arrays (segments 0..1, rays 0..inf).
     Default: the whole line. Rows with a zero direction, a NaN or infinite origin or direction,
-    or a NaN, reversed or empty range ([inf, inf] or [-inf, -inf] holds no real t), come back
-    as Kind.INVALID with count 0; they never raise and never disturb other rows.
+    or a NaN, reversed or empty range ([inf, inf] or [-inf, -inf] holds no real t), and rows
+    with a hit whose t overflows (a direction of subnormal length), come back as Kind.INVALID
+    with count 0; they never raise and never disturb other rows.
     """
     return _intersect(cone, origins, directions, t_min, t_max)
 
@@ -823,8 +824,16 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
     kind, res0, res1 = _finish(cone, sub)
     count = (~np.isnan(res0)).astype(np.int8) + (~np.isnan(res1)).astype(np.int8)
     # Back to the caller's parameter; hits found within their error of a range end are put on it.
-    out_t[idx, 0] = np.clip((sub.s0 + res0) / sub.length, sub.t_lo, sub.t_hi)
-    out_t[idx, 1] = np.clip((sub.s0 + res1) / sub.length, sub.t_lo, sub.t_hi)
+    t0 = (sub.s0 + res0) / sub.length
+    t1 = (sub.s0 + res1) / sub.length
+    # A point at a finite distance whose t overflows (a direction of subnormal length): no
+    # float is its answer, and an infinite t would read as a segment's open end.
+    lost = (np.isfinite(res0) & ~np.isfinite(t0)) | (np.isfinite(res1) & ~np.isfinite(t1))
+    kind[lost] = Kind.INVALID
+    count[lost] = 0
+    t0[lost] = t1[lost] = np.nan
+    out_t[idx, 0] = np.clip(t0, sub.t_lo, sub.t_hi)
+    out_t[idx, 1] = np.clip(t1, sub.t_lo, sub.t_hi)
     out_count[idx] = count
     out_kind[idx] = kind
 

@@ -679,6 +679,20 @@ def test_invalid_rows_do_not_disturb_their_neighbours():
     np.testing.assert_allclose(hits.t[9] * 1e200, [2.5, 3.5])
 
 
+def test_a_hit_whose_t_overflows_is_invalid_not_at_infinity():
+    # A direction of subnormal length puts a hit 1e310 along it: no float is its t, and
+    # CROSSING at [inf, inf] read as two hits at an open end. A t that still fits stays.
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    d = [(0, 0, 1e-310), (0, 0, 1e-300), (1e-310, 0, 0), (0, 0, 1)]
+    hits = intersect(cone, [(0.1, 0, -1), (0.1, 0, -1), (-3, 0, 1), (0.1, 0, -1)], d)
+    np.testing.assert_array_equal(hits.kind, [Kind.INVALID, Kind.CROSSING, Kind.INVALID,
+                                              Kind.CROSSING])
+    np.testing.assert_array_equal(hits.count, [0, 2, 0, 2])
+    assert np.isnan(hits.t[[0, 2]]).all()
+    np.testing.assert_allclose(hits.t[1] * 1e-300, [1.2, 3.0])
+    np.testing.assert_allclose(hits.t[3], [1.2, 3.0])
+
+
 def test_empty_scalar_ranges_are_invalid_for_every_line():
     # A scalar range is checked once for the whole batch: [inf, inf] and [-inf, -inf] hold no
     # real t, even for a line that crosses the cone well clear of every threshold.
