@@ -1,9 +1,12 @@
 """Markers at the hit points: one empty per hit, or one mesh of loose vertices for all of them.
 
 Every marker object is tagged obj["cone_hits_marker"] = 1 (lines.MARKER_TAG); replacing and
-clearing remove only tagged objects of the markers' collection, never a user's own. Nothing here
-uses bpy.ops, so markers can be made while meshes are in edit mode.
+clearing remove only tagged objects of the markers' collection, never a user's own, and the
+tagged objects whose collection was deleted (strays()). Nothing here uses bpy.ops, so markers can
+be made while meshes are in edit mode.
 """
+
+import uuid
 
 import bpy
 import numpy as np
@@ -13,6 +16,14 @@ from .properties import DEFAULT_COLLECTION
 from .solver import Kind
 
 KIND_NAMES = {int(k): k.name for k in Kind}
+# A markers' collection carries a random id, and each marker the id of the collection it was made
+# in: deleting the collection in the Outliner moves its objects to the parent collection, and
+# bpy.data.collections.remove() leaves them in none, so a marker must know its collection is gone
+# to be found again. An id, not the name: a collection renamed to keep its markers is still
+# theirs. Not an ID pointer: that would count as a user of the collection, which then never
+# left the file once unlinked from every scene.
+COLLECTION_ID = "cone_hits_markers"
+MADE_IN = "cone_hits_collection"
 
 
 def _in_scene(collection, parent):
@@ -74,6 +85,8 @@ def ensure_collection(scene, name):
     collection = bpy.data.collections.get(name)
     if collection is None or collection.library is not None:
         collection = bpy.data.collections.new(name)
+    if collection.get(COLLECTION_ID) is None:
+        collection[COLLECTION_ID] = uuid.uuid4().hex
     if not _in_scene(collection, scene.collection):
         scene.collection.children.link(collection)
     return collection
@@ -110,15 +123,32 @@ def tagged(collection):
     return [obj for obj in collection.objects if is_marker(obj)]
 
 
+def strays(scene):
+    """The add-on's markers whose collection was deleted: those in scene (the Outliner moved
+    them to the deleted collection's parents) and those in no collection at all
+    (bpy.data.collections.remove()). Markers made before collections had ids are never strays."""
+    live = {collection.get(COLLECTION_ID) for collection in bpy.data.collections}
+    found = [obj for obj in bpy.data.objects if is_marker(obj) and obj.library is None
+             and obj.get(MADE_IN) is not None and obj.get(MADE_IN) not in live]
+    if not found:
+        return []
+    here = set(scene.objects)
+    return [obj for obj in found if obj in here or not obj.users_collection]
+
+
+def remove(objects) -> int:
+    """Remove these markers and the meshes only they used; returns how many went."""
+    meshes = {obj.data for obj in objects if obj.type == "MESH"}
+    # One batch: removing objects one by one costs a scan of the whole file each.
+    bpy.data.batch_remove(objects)
+    bpy.data.batch_remove([mesh for mesh in meshes if mesh.users == 0])
+    return len(objects)
+
+
 def clear(collection, keep=()) -> int:
     """Remove the add-on's markers from collection, except keep; returns how many went."""
     keep = set(keep)
-    going = [obj for obj in tagged(collection) if obj not in keep]
-    meshes = {obj.data for obj in going if obj.type == "MESH"}
-    # One batch: removing objects one by one costs a scan of the whole file each.
-    bpy.data.batch_remove(going)
-    bpy.data.batch_remove([mesh for mesh in meshes if mesh.users == 0])
-    return len(going)
+    return remove([obj for obj in tagged(collection) if obj not in keep])
 
 
 # A new empty's values of what _renew resets.
@@ -170,6 +200,7 @@ def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", di
     wanted = set(names)
     spare = [obj for obj in reuse if obj.name not in wanted]
     layer = {obj.as_pointer() for obj in bpy.context.view_layer.objects} if reuse else set()
+    made_in = collection[COLLECTION_ID]
     made = []
     for k, name in enumerate(names):
         obj = by_name.get(name)
@@ -185,6 +216,7 @@ def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", di
         obj.empty_display_size = display_size
         obj.location = table.points[k]
         obj[MARKER_TAG] = 1
+        obj[MADE_IN] = made_in
         obj["cone"] = cone_names[table.cone[k]]
         obj["source"] = source_names[table.batch[k]]
         obj["index"] = int(table.index[k])
@@ -214,6 +246,7 @@ def add_vertices(table, cones, batches, collection, name="Cone Hits"):
     mesh.update()
     obj = bpy.data.objects.new(name, mesh)
     obj[MARKER_TAG] = 1
+    obj[MADE_IN] = collection[COLLECTION_ID]
     obj["cones"] = [c.obj_name for c in cones]
     obj["sources"] = [b.obj_name for b in batches]
     collection.objects.link(obj)

@@ -138,6 +138,9 @@ class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
         table = merge(solve(cones, batches), self.merge_distance)
         collection = markers.ensure_collection(context.scene, markers.collection_name(
             self.collection))
+        if self.replace:
+            # First: they hold the names the new markers take.
+            markers.remove(markers.strays(context.scene))
         if self.marker_type == "VERTICES":
             if self.replace:
                 markers.clear(collection)
@@ -161,7 +164,8 @@ class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
 
 
 class OBJECT_OT_cone_hits_clear(bpy.types.Operator):
-    """Remove the markers Cone Intersect made in the collection"""
+    """Remove the markers Cone Intersect made in the collection, and those whose collection was \
+deleted"""
 
     bl_idname = "object.cone_hits_clear"
     bl_label = "Clear Cone Markers"
@@ -179,7 +183,9 @@ class OBJECT_OT_cone_hits_clear(bpy.types.Operator):
 
     def execute(self, context):
         collection = markers.find_collection(markers.collection_name(self.collection))
-        removed = markers.clear(collection) if collection is not None else 0
+        removed = markers.remove(markers.strays(context.scene))
+        if collection is not None:
+            removed += markers.clear(collection)
         self.report({"INFO"}, f"Removed {_plural(removed, 'marker')}")
         _record_global_undo(context)
         return {"FINISHED"}

@@ -252,6 +252,71 @@ def test_clear_markers_removes_only_tagged_objects():
     assert len(bpy.data.meshes) == meshes - 1
 
 
+def delete_like_the_outliner(collection):
+    """The Outliner's Delete of a collection (seen in Blender 3.4's UI, in tests/ui's virtual
+    screen): its objects move to its parent collections, and it goes. Headless, the Outliner's
+    operator has no tree to act on."""
+    parents = [parent for parent in (bpy.context.scene.collection, *bpy.data.collections)
+               if collection.name in parent.children]
+    for obj in collection.objects:
+        for parent in parents:
+            parent.objects.link(obj)
+    bpy.data.collections.remove(collection)
+
+
+def every_marker():
+    return sorted(obj.name for obj in bpy.data.objects if obj.get("cone_hits_marker") == 1)
+
+
+# Not bpy.data.collections.remove itself: bound to the file read when the module was imported,
+# which read_factory_settings() frees.
+DELETIONS = {"outliner": delete_like_the_outliner,
+             "data remove": lambda collection: bpy.data.collections.remove(collection)}
+
+
+@pytest.mark.parametrize("delete", DELETIONS.values(), ids=DELETIONS)
+@pytest.mark.parametrize("marker_type", ["EMPTY", "VERTICES"])
+def test_markers_of_a_deleted_collection_are_replaced_and_cleared(delete, marker_type):
+    # Deleting the markers' collection moved its markers to its parent (the Outliner) or to
+    # none (collections.remove()): Replace and Clear Markers saw only the new collection, so
+    # every run piled up more markers, and the new ones took .001 names.
+    cone = scenes.add_cone()
+    edges = lines_through(cone, n=30, seed=3)
+    outer = bpy.data.collections.new("Shots")
+    bpy.context.scene.collection.children.link(outer)
+    hits = bpy.data.collections.new("Cone Hits")
+    outer.children.link(hits)
+    mine = scenes.add_empty("Mine")
+    hits.objects.link(mine)
+    scenes.select(cone, edges)
+    bpy.ops.object.cone_intersect(marker_type=marker_type)
+    first = every_marker()
+    assert first and first == sorted(m.name for m in scenes.markers())
+    delete(hits)
+    assert every_marker() == first  # the markers outlive their collection
+    assert bpy.ops.object.cone_intersect(marker_type=marker_type) == {"FINISHED"}
+    assert every_marker() == first == sorted(m.name for m in scenes.markers())
+    assert bpy.data.collections["Cone Hits"].name in bpy.context.scene.collection.children
+    delete(bpy.data.collections["Cone Hits"])
+    assert bpy.ops.object.cone_hits_clear() == {"FINISHED"}
+    assert every_marker() == [] and "Mine" in bpy.data.objects
+
+
+def test_markers_of_a_renamed_or_other_collection_are_kept():
+    # A collection renamed to keep its markers, or another one named in the redo panel, is a
+    # set of markers of its own: replacing or clearing those of "Cone Hits" leaves it alone.
+    cone = scenes.add_cone()
+    scenes.select(cone, lines_through(cone, n=30, seed=3))
+    bpy.ops.object.cone_intersect()
+    bpy.data.collections["Cone Hits"].name = "Kept"
+    bpy.ops.object.cone_intersect(collection="Other")
+    kept, other = scenes.markers("Kept"), scenes.markers("Other")
+    bpy.ops.object.cone_intersect()
+    bpy.ops.object.cone_hits_clear()
+    assert scenes.markers() == [] and kept == scenes.markers("Kept") and kept
+    assert other == scenes.markers("Other") and len(other) == len(kept)
+
+
 def test_success_reports_hits_lines_and_cones(capfd):
     cone = scenes.add_cone()
     edges = scenes.add_edges("Edges", [(-3, 0, 0), (-3, 5, 0)], [(3, 0, 0), (3, 5, 0)])
