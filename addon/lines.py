@@ -50,13 +50,38 @@ def library_missing(library) -> bool:
     return not os.path.isfile(library_path(library))
 
 
+# Where Blender 3.x keeps an ID's name and runtime tags: after five pointers (next, prev, newid,
+# lib, asset_data), char name[66], short flag, int tag (DNA_ID.h); LIB_TAG_MISSING is bit 6.
+_NAME_AT, _NAME_SIZE, _TAG_AT, _TAG_MISSING = 40, 66, 108, 1 << 6
+
+
+def _tagged_missing(obj):
+    """Before 4.0 (no ID.is_missing): whether Blender tagged obj as a placeholder when it read
+    the file, read from the ID's memory as 4.0's is_missing reads it; None if the memory does
+    not hold obj's name where the layout above puts it (an unknown Blender)."""
+    import ctypes
+
+    address = obj.as_pointer()
+    name = ctypes.string_at(address + _NAME_AT, _NAME_SIZE).split(b"\0", 1)[0]
+    if name[2:] != obj.name.encode("utf-8"):
+        return None
+    return bool(ctypes.c_int.from_address(address + _TAG_AT).value & _TAG_MISSING)
+
+
 def is_placeholder(obj) -> bool:
     """Whether obj only stands in for linked data that could not be loaded: Blender makes an
-    empty at the origin of each, which must be neither a cone nor a line."""
+    empty at the origin of each, which must be neither a cone nor a line.
+
+    What counts is what Blender found when it read the file (ID.is_missing), not the library
+    file now: an object gone from a library that still exists is a placeholder too, and one
+    loaded before its library changed or went is not."""
     missing = getattr(obj, "is_missing", None)
     if missing is not None:
         return missing
-    return obj.library is not None and library_missing(obj.library)
+    if obj.library is None:
+        return False
+    missing = _tagged_missing(obj)
+    return library_missing(obj.library) if missing is None else missing
 
 
 def is_collection_instance(obj) -> bool:

@@ -287,3 +287,50 @@ def test_placeholders_of_a_missing_library_are_neither_cones_nor_lines(tmp_path)
     assert len(objects) == 3 and sum(obj.type == "EMPTY" for obj in objects) == 2
     cones, bad, others = split_selection(objects, bpy.context.evaluated_depsgraph_get())
     assert ([c.obj_name for c in cones], bad, others) == (["Local Cone"], [], [])
+
+
+def open_shot_linking(tmp_path, *names):
+    """shot.blend, holding "Local Cone" and linking names from lib.blend (a cone "Linked Cone",
+    empties "Linked Pointer" and "Kept Pointer"), opened; returns lib.blend's path."""
+    library = tmp_path / "lib.blend"
+    scenes.add_cone("Linked Cone")
+    scenes.add_empty("Linked Pointer")
+    scenes.add_empty("Kept Pointer", location=(0.1, 0, -3))
+    scenes.save(library)
+    scenes.reset()
+    scenes.add_cone("Local Cone")
+    scenes.link_objects(library, *names)
+    scenes.save(tmp_path / "shot.blend")
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "shot.blend"), load_ui=False,
+                             use_scripts=False)
+    return library
+
+
+def split_scene():
+    from addon.cones import split_selection
+
+    cones, bad, others = split_selection(list(bpy.context.view_layer.objects), depsgraph())
+    return sorted(c.obj_name for c in cones), bad, sorted(o.name_full for o in others)
+
+
+def test_objects_gone_from_a_library_that_still_exists_are_placeholders(tmp_path):
+    # Blender 3.4 has no ID.is_missing, and the library file was there: the placeholders of the
+    # objects it no longer holds were an empty at the origin, read as a line.
+    library = open_shot_linking(tmp_path, "Linked Cone", "Linked Pointer", "Kept Pointer")
+    bpy.ops.wm.open_mainfile(filepath=str(library))
+    for name in ("Linked Cone", "Linked Pointer"):
+        bpy.data.objects.remove(bpy.data.objects[name])
+    bpy.ops.wm.save_mainfile()
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "shot.blend"), load_ui=False,
+                             use_scripts=False)
+    assert len(bpy.context.view_layer.objects) == 4
+    assert split_scene() == (["Local Cone"], [], ["Kept Pointer [lib.blend]"])
+
+
+def test_linked_objects_read_before_their_library_went_are_still_cones_and_lines(tmp_path):
+    # Whether an object is a placeholder is decided when Blender reads the file: on 3.4 a
+    # library deleted (or changed) since then made its loaded objects count as missing.
+    library = open_shot_linking(tmp_path, "Linked Cone", "Kept Pointer")
+    os.remove(library)
+    assert split_scene() == (["Linked Cone [lib.blend]", "Local Cone"], [],
+                             ["Kept Pointer [lib.blend]"])
