@@ -6,6 +6,7 @@ tagged objects whose collection was deleted (strays()). Nothing here uses bpy.op
 be made while meshes are in edit mode.
 """
 
+import re
 import uuid
 
 import bpy
@@ -24,6 +25,8 @@ KIND_NAMES = {int(k): k.name for k in Kind}
 # left the file once unlinked from every scene.
 COLLECTION_ID = "cone_hits_markers"
 MADE_IN = "cone_hits_collection"
+# The suffix Blender appends to a name that is taken.
+_SUFFIX = re.compile(r"\.\d{3,}$")
 
 
 def _in_scene(collection, parent):
@@ -197,13 +200,20 @@ def add_empties(table, cones, batches, collection, display_type="PLAIN_AXES", di
     names = [_marker_name(cone_names[c], source_names[b], k, limit)
              for k, (c, b) in enumerate(zip(table.cone, table.batch, strict=True))]
     by_name = {obj.name: obj for obj in reuse}
-    wanted = set(names)
-    spare = [obj for obj in reuse if obj.name not in wanted]
+    for obj in reuse:
+        # A marker Blender named "NAME.001" (NAME was taken: by a user's object, or a marker of
+        # a renamed collection) is NAME's marker: renaming it to NAME only gets another suffix.
+        # A wanted name ends in its index, never in such a suffix.
+        by_name.setdefault(_SUFFIX.sub("", obj.name), obj)
+    used = {by_name[name] for name in names if name in by_name}
+    spare = [obj for obj in reuse if obj not in used]
     layer = {obj.as_pointer() for obj in bpy.context.view_layer.objects} if reuse else set()
     made_in = collection[COLLECTION_ID]
     made = []
     for k, name in enumerate(names):
         obj = by_name.get(name)
+        if obj is not None and obj.name != name and name not in bpy.data.objects:
+            obj.name = name  # its name is free again
         if obj is None and spare:
             obj = spare.pop()
             obj.name = name

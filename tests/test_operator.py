@@ -317,6 +317,31 @@ def test_markers_of_a_renamed_or_other_collection_are_kept():
     assert other == scenes.markers("Other") and len(other) == len(kept)
 
 
+@pytest.mark.parametrize("taken", ["renamed collection", "user object"])
+def test_markers_whose_names_are_taken_are_refilled_without_renaming(taken):
+    # With their names held by the markers of a renamed collection, or by a user's object,
+    # Blender names new markers "... 0.001": every re-run then renamed every marker (the slow
+    # path) and the suffixes moved from marker to marker.
+    cone = scenes.add_cone()
+    scenes.select(cone, lines_through(cone, n=30, seed=3))
+    if taken == "user object":
+        scenes.add_empty("Hit Cone x Edges 1")
+    else:
+        bpy.ops.object.cone_intersect()
+        bpy.data.collections["Cone Hits"].name = "Kept"
+    bpy.ops.object.cone_intersect()
+    made = {m.name: m.as_pointer() for m in scenes.markers()}
+    assert any(name.endswith(".001") for name in made)
+    bpy.ops.object.cone_intersect()
+    assert {m.name: m.as_pointer() for m in scenes.markers()} == made
+    taker = bpy.data.collections.get("Kept")
+    bpy.data.batch_remove(taker.objects if taker else [bpy.data.objects["Hit Cone x Edges 1"]])
+    bpy.ops.object.cone_intersect()
+    assert {m.name.removesuffix(".001"): m.as_pointer() for m in scenes.markers()} == {
+        name.removesuffix(".001"): pointer for name, pointer in made.items()}
+    assert not any(m.name.endswith(".001") for m in scenes.markers())  # the names are free
+
+
 def test_success_reports_hits_lines_and_cones(capfd):
     cone = scenes.add_cone()
     edges = scenes.add_edges("Edges", [(-3, 0, 0), (-3, 5, 0)], [(3, 0, 0), (3, 5, 0)])
