@@ -82,17 +82,52 @@ def _marker_name(cone, source, k, limit):
 
 
 def ensure_collection(scene, name):
-    """The collection called name (as Blender stores it: stored_name()), created if missing
-    and linked to the scene if not in it."""
-    name = stored_name(name)
-    collection = bpy.data.collections.get(name)
-    if collection is None or collection.library is not None:
-        collection = bpy.data.collections.new(name)
+    """The scene's markers' collection called name (as Blender stores it: stored_name()),
+    created and linked to the scene if it has none.
+
+    Not another scene's: a run in a second scene linked the first one's collection into it and
+    replaced that scene's markers with its own. A collection of that name in no scene (unlinked
+    from its last one) is taken back, as it holds nobody else's markers."""
+    collection = scene_collection(scene, name)
+    if collection is None:
+        collection = bpy.data.collections.get(stored_name(name))
+        if (collection is None or collection.library is not None
+                or any(_in_scene(collection, other.collection) for other in bpy.data.scenes)):
+            collection = bpy.data.collections.new(stored_name(name))  # NAME.001 if taken
+        scene.collection.children.link(collection)
     if collection.get(COLLECTION_ID) is None:
         collection[COLLECTION_ID] = uuid.uuid4().hex
-    if not _in_scene(collection, scene.collection):
-        scene.collection.children.link(collection)
     return collection
+
+
+def scene_collection(scene, name):
+    """The markers' collection called name in scene's collection tree, or None: the one of that
+    name, else one that ensure_collection made here while another scene held the name (Blender
+    named it NAME.001, cutting NAME if the suffix did not fit its name limit)."""
+    name = stored_name(name)
+    mine = [c for c in _tree(scene.collection) if c.library is None]
+    for collection in mine:
+        if collection.name == name:
+            return collection
+    limit = _name_limit()
+    for collection in sorted(mine, key=lambda c: c.name):
+        base = _SUFFIX.sub("", collection.name)
+        if (collection.get(COLLECTION_ID) is not None and base != collection.name
+                and (base == name or (name.startswith(base)
+                                      and len(collection.name.encode("utf-8")) == limit))):
+            return collection
+    return None
+
+
+def _tree(parent):
+    """The collections in parent's tree, each once."""
+    found, stack = [], list(parent.children)
+    while stack:
+        collection = stack.pop()
+        if collection not in found:
+            found.append(collection)
+            stack.extend(collection.children)
+    return found
 
 
 def _layer_paths(layer, collection, excluded=False, hidden=False):
@@ -114,11 +149,6 @@ def unseen_reason(collection, view_layer):
     if all(excluded for excluded, _ in places):
         return "excluded from the view layer"
     return "hidden in the viewport"
-
-
-def find_collection(name):
-    collection = bpy.data.collections.get(stored_name(name))
-    return None if collection is None or collection.library is not None else collection
 
 
 def tagged(collection):

@@ -182,7 +182,8 @@ deleted"""
         return context.mode in _POLL_MODES
 
     def execute(self, context):
-        collection = markers.find_collection(markers.collection_name(self.collection))
+        collection = markers.scene_collection(context.scene, markers.collection_name(
+            self.collection))
         removed = markers.remove(markers.strays(context.scene))
         if collection is not None:
             removed += markers.clear(collection)

@@ -14,7 +14,7 @@ bpy = pytest.importorskip("bpy")
 
 from addon.cones import read_cone  # noqa: E402
 from addon.lines import read_lines  # noqa: E402
-from addon.markers import tagged  # noqa: E402
+from addon.markers import scene_collection, tagged  # noqa: E402
 from addon.solver import Kind, intersect  # noqa: E402
 from tests import scenes  # noqa: E402
 
@@ -315,6 +315,50 @@ def test_markers_of_a_renamed_or_other_collection_are_kept():
     bpy.ops.object.cone_hits_clear()
     assert scenes.markers() == [] and kept == scenes.markers("Kept") and kept
     assert other == scenes.markers("Other") and len(other) == len(kept)
+
+
+def test_a_run_in_another_scene_keeps_the_first_scenes_markers():
+    # The markers' collection was looked up by name in the whole file: a run in a second scene
+    # linked the first one's collection into it and replaced that scene's markers with its own.
+    first_scene = bpy.context.scene
+    cone = scenes.add_cone()
+    rail = scenes.add_edges("Rail", [(-3, 0, 0)], [(3, 0, 0)])
+    scenes.select(cone, rail)
+    bpy.ops.object.cone_intersect()
+    first = sorted(m.name for m in scenes.markers())
+    window = bpy.context.window_manager.windows[0]
+    shot = bpy.data.scenes.new("Shot 2")
+    window.scene = shot
+    try:
+        other = bpy.data.objects.new("Cone B", cone.data)
+        rail_b = bpy.data.objects.new("Rail B", rail.data)
+        for obj in (other, rail_b):
+            shot.collection.objects.link(obj)
+        rail_b.location.z = 0.5
+        bpy.context.view_layer.update()
+        for _ in range(2):  # the second run finds its own collection again
+            scenes.select(other, rail_b)
+            assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+        assert sorted(m.name for m in scenes.markers()) == first  # scene 1's, untouched
+        assert "Cone Hits" not in shot.collection.children
+        mine = scene_collection(shot, "Cone Hits")
+        assert mine.name == "Cone Hits.001" and mine.name in shot.collection.children
+        assert len(tagged(mine)) == 2 and {m["cone"] for m in tagged(mine)} == {"Cone B"}
+        assert bpy.ops.object.cone_hits_clear() == {"FINISHED"}
+        assert tagged(mine) == [] and sorted(m.name for m in scenes.markers()) == first
+    finally:
+        window.scene = first_scene
+
+
+def test_a_collection_unlinked_from_every_scene_is_taken_back():
+    cone = scenes.add_cone()
+    scenes.select(cone, scenes.add_edges("Rail", [(-3, 0, 0)], [(3, 0, 0)]))
+    bpy.ops.object.cone_intersect()
+    hits = bpy.data.collections["Cone Hits"]
+    bpy.context.scene.collection.children.unlink(hits)
+    bpy.ops.object.cone_intersect()
+    assert hits.name in bpy.context.scene.collection.children
+    assert [c.name for c in bpy.data.collections] == ["Cone Hits"] and len(tagged(hits)) == 2
 
 
 @pytest.mark.parametrize("taken", ["renamed collection", "user object"])
