@@ -51,11 +51,34 @@ def _not_cones(others, depsgraph):
             texts.append(f"{obj.name_full}: not a cone ({exc})")
     if len(meshes) > _NOT_CONES_SHOWN:
         texts.append(f"{len(meshes) - _NOT_CONES_SHOWN} more meshes")
-    # A cone inside an instanced collection is not read either.
+    # A cone inside an instanced collection is not read either, nor one that particles or
+    # Geometry Nodes place.
     instances = sum(map(is_collection_instance, others))
     if instances:
         texts.append(f"{instances} {INSTANCES_SKIPPED}")
+    texts += [f"{count} {reason}" for reason, count in _instanced(others, depsgraph).items()]
     return texts
+
+
+# What the objects that selected ones place as instances are counted as.
+INSTANCED_SKIPPED = ("instanced objects (placed by particles, Geometry Nodes or instancing; "
+                     "not read)")
+
+
+def _instanced(objects, depsgraph):
+    """Skip count of the objects that these place as instances (particle systems, Geometry
+    Nodes, vertex or face instancing): the edges read are the instancer's own, so a scatter of
+    cones or of line meshes was dropped without a word. Collection instances are counted apart
+    (INSTANCES_SKIPPED). The depsgraph's instances are walked only when one of the objects
+    can make any: a big scene's scatter has millions."""
+    makers = {obj.name_full for obj in objects
+              if len(obj.particle_systems) or obj.instance_type in {"VERTS", "FACES"}
+              or any(modifier.type == "NODES" for modifier in obj.modifiers)}
+    if not makers:
+        return Counter()
+    count = sum(1 for instance in depsgraph.object_instances
+                if instance.is_instance and instance.parent.original.name_full in makers)
+    return Counter({INSTANCED_SKIPPED: count}) if count else Counter()
 
 
 def _not_lines(others):
@@ -124,7 +147,7 @@ class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
             others, depsgraph, edge_mode=self.edge_mode, empty_mode=self.empty_mode,
             empty_axis=self.empty_axis, evaluated=self.evaluated,
         )
-        skipped = Counter(skipped) + _not_lines(others)
+        skipped = Counter(skipped) + _not_lines(others) + _instanced(others, depsgraph)
         if not batches:
             # In edit mode only the selected edges of the edited meshes are lines.
             hint = ("select edges of the meshes in Edit Mode" if context.mode == "EDIT_MESH"

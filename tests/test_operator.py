@@ -713,3 +713,36 @@ def test_no_cone_error_counts_collection_instances():
     scenes.select(instance, scenes.add_edges("Edges", [(-3, 0, 0)], [(3, 0, 0)]))
     assert_cancelled_without_change(r"No usable cone among the selected objects \(Edges: not a "
                                     r"cone \(.*\); 1 collection instances \(not expanded\)\)$")
+
+
+@pytest.mark.parametrize("instancer", ["particles", "nodes", "vertices"])
+def test_objects_placed_by_a_selected_instancer_are_counted_as_not_read(instancer, capfd):
+    # A scatter of cones (hair particles, Geometry Nodes, vertex instancing) was dropped without
+    # a word: the instancer's own edges are its lines, what it places is neither cone nor line.
+    from tests.hostile.make_tricky_files import _instancing_nodes, _plane, _unlinked_cone
+
+    cone = scenes.add_cone()
+    rail = scenes.add_edges("Rail", [(-3, 0, 0)], [(3, 0, 0)])
+    plane = _plane("Scatter", 10)
+    if instancer == "particles":
+        settings = plane.modifiers.new("Hair", "PARTICLE_SYSTEM").particle_system.settings
+        settings.type, settings.count, settings.hair_length = "HAIR", 10, 0.1
+        settings.render_type, settings.instance_object = "OBJECT", _unlinked_cone("Hair Cone")
+        placed = 10
+    elif instancer == "nodes":
+        _instancing_nodes(plane, _unlinked_cone("Node Cone"))
+        placed = 4
+    else:
+        child = scenes.add_empty("Vert Cone", display_type="CONE", location=(10, 5, 5))
+        child.parent, plane.instance_type = plane, "VERTS"
+        placed = 4
+    bpy.context.view_layer.update()
+    scenes.select(cone, rail, plane)
+    capfd.readouterr()
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert f"skipped {placed} instanced objects (placed by particles" in out, out
+    assert "Warning" in out and len(scenes.markers()) == 2
+    scenes.select(plane, rail)  # no cone: the error says what it did not read
+    with pytest.raises(RuntimeError, match=f"{placed} instanced objects"):
+        bpy.ops.object.cone_intersect()
