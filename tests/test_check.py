@@ -860,7 +860,7 @@ def test_a_file_from_a_newer_blender_says_which_blender_wrote_it(cli, files, tmp
     assert result.returncode == 2, result.stdout + result.stderr
     rows = _rows(_report(tmp_path / "r.json"))
     this = "newer than this Blender " + ".".join(version)
-    written = "9.99" if found[1] else "99.0"
+    written = "9.99" if found[1] else "99.99"  # v999, or 5.0's v9999
     for name in ("future.blend", "future_gzip.blend"):
         assert rows[name]["status"] == "pass" and rows[name]["hits"] == 8, rows[name]
         assert f"{name}  " in result.stdout  # its row, and its note:
