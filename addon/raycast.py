@@ -79,9 +79,11 @@ polygon's edges, which lie on the true cone) and the polygon's 32-bit vertices a
 a line built through the apex, in a cap plane or tangent, a hair off it once stored in 32 bits,
 may clip the true cone in a chord of ulps, cross it twice near the rim or just miss it, where
 the polygon is missed or touched at an edge; or when it crosses the true cone but never gets
-that deep inside it (it misses the cone shrunk by that band): a generator stored in 32 bits,
-a hair inside from rim to rim, crosses the side at 1e-5 rad, where the polygon's faces, known
-to their noise, may be crossed anywhere along the line or not at all.
+the noise itself (a height over the faces, not 16 times it) deep inside the inner cone, which
+the polygon's solid contains (it misses the inner cone shrunk by the noise): a generator
+stored in 32 bits, a hair inside from rim to rim, crosses the side at 1e-5 rad, where the
+polygon's faces, known to their noise, may be crossed anywhere along the line or not at all,
+while a line that gets deeper passes below every face by more than its noise and crosses it.
 Everything else must agree: equal counts are paired in order and each pair must be within its
 tolerance; unequal counts are matched nearest-first within tolerance and the rest are unmatched
 on their side.
@@ -418,7 +420,10 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     at_apex = _near_apex(cone, o, d, lo, hi, feature_band)
     in_cap = _in_cap_plane(cone, o, d, lo, hi, feature_band)
     grown = intersect(_grown_cone(cone, feature_band), o, d, lo, hi)
-    shrunk = _shrunk_cone(cone, feature_band)
+    # A depth, so the faces' noise as a height: 16 times it left 3% of the lines that hit
+    # random scenes' cones unchecked (chords a few noise bands deep, mostly near a spot
+    # proxy's apex, where a dropped hit went unseen).
+    shrunk = _shrunk_cone(inner_cone(cone, sides), noise_len)
     deep = (np.zeros(n, dtype=np.int64) if shrunk is None
             else intersect(shrunk, o, d, lo, hi).count)
     busy = (a_count > 0) | (ray.count > 0) | (outer.count > 0) | (inner.count > 0)
@@ -538,9 +543,11 @@ def _shrunk_cone(cone: Cone, band: float) -> Cone | None:
     """The cone whose surface lies band (a length) inside cone's, side and caps; None if
     nothing is left of it.
 
-    A line that crosses the true cone but never gets that deep inside, as a generator stored
-    in 32 bits may (lying a hair inside it from rim to rim), runs within the polygon's noise of
-    its faces: the raycast may cross them anywhere along that stretch, or not at all.
+    A line that never gets the faces' noise deep inside the inner cone, as a generator stored
+    in 32 bits may not (lying a hair inside the true cone from rim to rim), runs within that
+    noise of the polygon's faces: the raycast may cross them anywhere along that stretch, or
+    not at all. One that does passes that far below every face, which the inner cone lies
+    under, and crosses it.
     """
     ahead = band / math.sin(cone.angle)
     height = cone.height - ahead - band

@@ -651,3 +651,38 @@ def test_a_wrong_hit_near_an_apex_off_the_axis_is_still_reported():
     moved[near_apex] += [1e-3, 0, 0]
     result = compared(caster, 32, origins, d, line, moved, residual=residual)
     assert not result.ok and result.out_of_tolerance == 1
+
+
+def shallow_chords(cone, n, seed, depth):
+    """Lines perpendicular to the axis, depth (a radial length) inside the side at random
+    heights near the apex of cone (radius 0.05 to 0.15) and random angles: chords of the
+    circle there, crossing the side at about sqrt(2 depth / radius) rad."""
+    rng = np.random.default_rng(seed)
+    u, v, axis = cone.frame
+    phi = rng.uniform(0, 2 * np.pi, n)
+    around = np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
+    along = -np.sin(phi)[:, None] * u + np.cos(phi)[:, None] * v
+    h = rng.uniform(0.05, 0.15, n) / cone.slope
+    centre = cone.vertex + h[:, None] * axis + (h * cone.slope - depth)[:, None] * around
+    return centre - along, 2 * along
+
+
+def test_a_wrong_hit_on_a_chord_a_few_noise_bands_deep_is_reported(mesh_cone):
+    # Chords 6e-5 inside a 256-sided cone near its apex: past the facet gap (7.5e-6 to 1.1e-5
+    # there) and several times the faces' noise (9e-6) below every face, so the polygon is
+    # crossed for sure, but less than 16 noise bands deep: such lines were all grazing, and a
+    # hit 1e-3 of the cone's size off (2e-3, over twice the tolerance) or a dropped hit passed
+    # unseen.
+    _, caster = mesh_cone(256)
+    origins, d = shallow_chords(BLENDER_CONE, 200, 10, 6e-5)
+    line, points = analytic(BLENDER_CONE, origins, d)
+    assert np.bincount(line, minlength=200).min() == 2
+    result = compared(caster, 256, origins, d, line, points)
+    assert result.ok, result.mismatches[:3]
+    assert result.grazing == 0
+    moved = points.copy()
+    moved[::2] += 2e-3 * d[line[::2]] / np.linalg.norm(d[line[::2]], axis=1)[:, None]
+    result = compared(caster, 256, origins, d, line, moved)
+    assert result.out_of_tolerance == 200
+    result = compared(caster, 256, origins, d, line[1::2], points[1::2])
+    assert result.unmatched_raycast == 200
