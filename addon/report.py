@@ -158,13 +158,27 @@ def read_only(path: str) -> bool:
 
 
 def is_stream(path: str) -> bool:
-    """Whether path leads to something that is neither a file nor a folder: a device or a pipe
-    (/dev/stdout, /dev/null, a FIFO), which a report is written into."""
+    """Whether path leads to something that is neither a file nor a folder, a device or a pipe
+    (/dev/null, a FIFO), or is or links through a name of /dev or /proc (/dev/stdout ->
+    /proc/self/fd/1, also when stdout is redirected to a file): a report is written into it."""
     try:
         mode = os.stat(path).st_mode
     except OSError:
         return False
-    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)) or _through_system_names(path)
+
+
+def _through_system_names(path: str) -> bool:
+    # Renamed over, a file open in this process (its stdout) would be replaced by another, and
+    # what it prints after would go to a deleted file; for root, /dev/stdout itself would.
+    for _ in range(40):  # the kernel's limit on links followed
+        path = os.path.abspath(path)
+        if path.startswith(("/dev/", "/proc/")):
+            return True
+        if not os.path.islink(path):
+            return False
+        path = os.path.join(os.path.dirname(path), os.readlink(path))
+    return False
 
 
 def _write_atomically(path: str, text: str) -> None:
@@ -176,6 +190,9 @@ def _write_atomically(path: str, text: str) -> None:
         with open(path, "w", encoding="utf-8") as f:
             f.write(text)
         return
+    # The file a symbolic link leads to is the report: renamed over, the link would become a
+    # file of its own, and the place it pointed to would keep the previous run's report.
+    path = os.path.realpath(path)
     # A reader (a CI step, a merge of shards) never sees half a report.
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)

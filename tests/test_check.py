@@ -1562,6 +1562,40 @@ def test_a_report_into_a_pipe_or_a_device_is_written_into_it_not_renamed_over_it
     assert ET.fromstring(xml.split("\n", 1)[1]).get("tests") == "1"
 
 
+def test_a_report_path_that_is_a_link_writes_the_file_it_leads_to(cli, files, tmp_path):
+    """--json latest.json, a link to reports/run-7.json (as a CI's "latest" link is): the
+    write-and-rename made the link a file of its own, and the file it led to kept the previous
+    run's report."""
+    folder, _ = files
+    (tmp_path / "reports").mkdir()
+    target = tmp_path / "reports" / "run-7.json"
+    target.write_text("previous run\n")
+    link = tmp_path / "latest.json"
+    os.symlink(target, link)
+    result = cli.run(folder / "good.blend", "--json", link)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert os.path.islink(link) and os.readlink(link) == str(target)
+    assert _report(target)["summary"]["passed"] == 1
+    assert not list(tmp_path.glob("**/*.partial"))
+    # A link through /proc: --json /dev/stdout with stdout redirected to a file. Renamed over
+    # (the file behind the link is the report), the file open as stdout was replaced: the
+    # report went to the new file and the table to a deleted one, or /dev/stdout itself.
+    through = tmp_path / "stdout"
+    os.symlink("/proc/self/fd/1", through)
+    out = tmp_path / "out.txt"
+    with open(out, "w") as stdout:
+        run = subprocess.run([*cli.check, str(folder / "good.blend"), "--json", str(through)],
+                             cwd=ROOT, stdout=stdout, stderr=subprocess.PIPE, text=True,
+                             timeout=TIMEOUT)
+        inode = os.fstat(stdout.fileno()).st_ino
+    assert run.returncode == 0, run.stderr
+    assert os.stat(out).st_ino == inode and os.readlink(through) == "/proc/self/fd/1"
+    # From its start, as a shell's > writes it: what the process prints after it lands past.
+    text = out.read_text(errors="replace")
+    report, _ = json.JSONDecoder().raw_decode(text, text.index("{"))
+    assert report["summary"]["passed"] == 1, text
+
+
 def test_a_report_that_fails_to_write_costs_neither_the_other_nor_a_traceback(cli, files,
                                                                             tmp_path):
     folder, _ = files
