@@ -593,11 +593,11 @@ def test_a_wrong_hit_near_a_flat_frustums_small_end_is_still_reported(mesh_cone)
     cone = read(obj)
     origins, d = side_lines(cone, 300, 5, (-1.0, -0.3))
     line, points = analytic(cone, origins, d)
-    assert compared(caster, 256, origins, d, line, points, cone=cone).ok
-    shifted = compared(caster, 256, origins, d, line, points, cone=cone)
-    k = int(np.argmin(shifted.tolerances))
+    honest = compared(caster, 256, origins, d, line, points, cone=cone)
+    assert honest.ok
+    k = int(np.argmin(honest.tolerances))
     moved = points.copy()
-    moved[k] += 3 * shifted.tolerances[k] * d[line[k]] / np.linalg.norm(d[line[k]])
+    moved[k] += 3 * honest.tolerances[k] * d[line[k]] / np.linalg.norm(d[line[k]])
     result = compared(caster, 256, origins, d, line, moved, cone=cone)
     assert not result.ok and result.out_of_tolerance == 1
     result = compared(caster, 256, origins, d, np.delete(line, k), np.delete(points, k, axis=0),
