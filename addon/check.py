@@ -1192,11 +1192,9 @@ def _instances_note(depsgraph, enabled: set[str]) -> list[str]:
     Geometry Nodes, vertex and face instancing), if any: the operator does not read them, so
     neither does the checker (a stored count is a count of the operator's markers), and a cone
     or line among them is not checked. Said, so that a pass is not taken for theirs."""
-    made = collections.Counter()
-    for instance in depsgraph.object_instances:
-        if instance.is_instance:
-            made[instance.parent.original.name_full] += 1
-    made = {name: count for name, count in made.items() if name in enabled}
+    from .lines import placed_by
+
+    made = placed_by(depsgraph, enabled)
     if not made:
         return []
     count, names = sum(made.values()), sorted(made)

@@ -84,6 +84,15 @@ def is_placeholder(obj) -> bool:
     return library_missing(obj.library) if missing is None else missing
 
 
+def placed_by(depsgraph, instancers) -> Counter:
+    """How many objects each of instancers (names, name_full) places as instances (collection
+    instances, particle systems, Geometry Nodes, vertex or face instancing): none of them is
+    read as a cone or a line."""
+    return Counter(instance.parent.original.name_full
+                   for instance in depsgraph.object_instances
+                   if instance.is_instance and instance.parent.original.name_full in instancers)
+
+
 def is_collection_instance(obj) -> bool:
     """Whether obj is an empty instancing a collection: it places other objects, it is no
     pointer, and what it instances is not read."""

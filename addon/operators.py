@@ -17,7 +17,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from . import markers
 from .cones import NotACone, read_cone, selection_sources, split_selection, type_name
-from .lines import INSTANCES_SKIPPED, is_collection_instance, read_lines
+from .lines import INSTANCES_SKIPPED, is_collection_instance, placed_by, read_lines
 from .properties import DEFAULT_COLLECTION, EMPTY_DISPLAY_TYPES, SharedOptions
 from .solve import merge, solve
 
@@ -74,10 +74,7 @@ def _instanced(objects, depsgraph):
     makers = {obj.name_full for obj in objects
               if len(obj.particle_systems) or obj.instance_type in {"VERTS", "FACES"}
               or any(modifier.type == "NODES" for modifier in obj.modifiers)}
-    if not makers:
-        return Counter()
-    count = sum(1 for instance in depsgraph.object_instances
-                if instance.is_instance and instance.parent.original.name_full in makers)
+    count = sum(placed_by(depsgraph, makers).values()) if makers else 0
     return Counter({INSTANCED_SKIPPED: count}) if count else Counter()
 
 
