@@ -27,7 +27,9 @@ The pieces, usable on their own:
   caller's own lines (not distances), per line.
 - proxy_polygons(cone, sides, height): the inscribed polygon mesh of an analytic cone. Spots,
   cone empties and marked cones are cast against it. It goes straight into a BVHTree, so no mesh
-  datablock is ever created and none can be left behind.
+  datablock is ever created and none can be left behind. cast_proxy(cone, sides, origins,
+  directions, t_min, t_max): the RayHits of lines with it; an infinite cone's proxies come in
+  height classes, each cast by the lines that reach into it (a proxy's noise grows with its size).
 - compare(...): analytic hits against RayHits for one pair, aware that the mesh is an inscribed
   polygon (see "Tolerance and grazing" below); compare_sources(...) the same for the stacked
   lines of several sources at once, one result per source (verify_pairs: one call per cone).
@@ -105,6 +107,7 @@ __all__ = [
     "Caster",
     "PairResult",
     "RayHits",
+    "cast_proxy",
     "compare",
     "compare_sources",
     "proxy_polygons",
@@ -121,8 +124,11 @@ ULP = 2.0**-24
 # The bands of what is grazing are the noise over this |cos(incidence)|, and below it the merge
 # band stops growing (a crossing that shallow is a face's noise long along the line).
 COS_FLOOR = 1.0 / 16.0
-# Proxies of infinite cones reach this far past the highest point the lines need.
+# Proxies of infinite cones reach this far past the highest point the lines need, in classes
+# of heights this factor apart, at most this many (see cast_proxy).
 PROXY_MARGIN = 1.25
+HEIGHT_CLASS = 4.0
+HEIGHT_CLASSES = 8
 
 
 @dataclass(frozen=True)
@@ -131,7 +137,8 @@ class RayHits:
 
     line (H,): the line of each hit; t (H,): parameter on the caller's line; normal (H, 3):
     object-space face normal; count (N,): hits per line; start (N,): offset of each line's hits;
-    ulp: one float32 ulp of the mesh's coordinates (object-space length), the unit of its noise.
+    ulp: one float32 ulp of the mesh's coordinates (object-space length), the unit of its noise;
+    (N,) when the lines were cast against meshes of different sizes (cast_proxy).
     """
 
     line: np.ndarray
@@ -139,7 +146,7 @@ class RayHits:
     normal: np.ndarray
     count: np.ndarray
     start: np.ndarray
-    ulp: float
+    ulp: float | np.ndarray
 
     def of(self, i: int) -> slice:
         """The slice of line i's hits in the flat arrays."""
@@ -405,7 +412,8 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     # Measured on Blender's cones (n = 8..1024, half-angles 0.1..1.2): the 32-bit ray-triangle
     # test loses accuracy on long thin faces, up to about half their aspect ratio in ulps; a side
     # face is ~ n / (2 pi sin(theta)) times longer than wide.
-    noise_len = ray.ulp * (16 + sides / (2 * math.pi * math.sin(cone.angle))) + residual
+    noise_len = np.broadcast_to(
+        ray.ulp * (16 + sides / (2 * math.pi * math.sin(cone.angle))) + residual, (n,))
     inner = intersect(inner_cone(cone, sides), o, d, lo, hi)
     results = [PairResult(cone_name, name, sides, int(size), analytic_hits=int(a),
                           raycast_hits=int(r))
@@ -413,19 +421,24 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     deviations, tolerances = [[] for _ in results], [[] for _ in results]
     rim = _through_open_rim(cone, sides, o, d, lo, hi)
     end_in_gap = _end_in_gap(cone, sides, o, d, lo, hi)
-    # The facet gap vanishes at the apex and in the cap planes, where the polygon and the cone
-    # meet; there the polygon's 32-bit vertices alone decide (as a line a hair off a shared
-    # vertex does), so lines that pass that close are grazing too.
-    feature_band = noise_len / COS_FLOOR
-    at_apex = _near_apex(cone, o, d, lo, hi, feature_band)
-    in_cap = _in_cap_plane(cone, o, d, lo, hi, feature_band)
-    grown = intersect(_grown_cone(cone, feature_band), o, d, lo, hi)
-    # A depth, so the faces' noise as a height: 16 times it left 3% of the lines that hit
-    # random scenes' cones unchecked (chords a few noise bands deep, mostly near a spot
-    # proxy's apex, where a dropped hit went unseen).
-    shrunk = _shrunk_cone(inner_cone(cone, sides), noise_len)
-    deep = (np.zeros(n, dtype=np.int64) if shrunk is None
-            else intersect(shrunk, o, d, lo, hi).count)
+    at_apex, in_cap = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    grown, deep = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    for level in np.unique(noise_len):  # one, but one per proxy height class for a spot
+        mine = np.flatnonzero(noise_len == level)
+        om, dm, lm, hm = o[mine], d[mine], lo[mine], hi[mine]
+        # The facet gap vanishes at the apex and in the cap planes, where the polygon and the
+        # cone meet; there the polygon's 32-bit vertices alone decide (as a line a hair off a
+        # shared vertex does), so lines that pass that close are grazing too.
+        feature_band = level / COS_FLOOR
+        at_apex[mine] = _near_apex(cone, om, dm, lm, hm, feature_band)
+        in_cap[mine] = _in_cap_plane(cone, om, dm, lm, hm, feature_band)
+        grown[mine] = intersect(_grown_cone(cone, feature_band), om, dm, lm, hm).count
+        # A depth, so the faces' noise as a height: 16 times it left 3% of the lines that hit
+        # random scenes' cones unchecked (chords a few noise bands deep, mostly near a spot
+        # proxy's apex, where a dropped hit went unseen).
+        shrunk = _shrunk_cone(inner_cone(cone, sides), level)
+        if shrunk is not None:
+            deep[mine] = intersect(shrunk, om, dm, lm, hm).count
     busy = (a_count > 0) | (ray.count > 0) | (outer.count > 0) | (inner.count > 0)
     for i in np.flatnonzero(busy):
         g = group[i]
@@ -435,13 +448,13 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
         tr, nr = ray.t[ray.of(i)], ray.normal[ray.of(i)]
         t_out = outer.t[i, :outer.count[i]]
         t_in = inner.t[i, :inner.count[i]]
-        band = noise_len / (length[i] * COS_FLOOR)
+        band = noise_len[i] / (length[i] * COS_FLOOR)
         ends = [e for e in (lo[i], hi[i]) if math.isfinite(e)]
         near_end = any(abs(t - e) <= band for t in (*t_out, *tr) for e in ends)
         if (outer.kind[i] in (Kind.TANGENT, Kind.SEGMENT, Kind.INVALID)
                 or inner.kind[i] in (Kind.TANGENT, Kind.SEGMENT)
                 or len(t_out) != len(t_in) or near_end or rim[i] or end_in_gap[i]
-                or at_apex[i] or in_cap[i] or grown.count[i] != len(t_out)
+                or at_apex[i] or in_cap[i] or grown[i] != len(t_out)
                 or deep[i] != len(t_out)):
             result.grazing += 1
             continue
@@ -452,7 +465,7 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
         # either end of [t_true, t_inner] (a line a hair off a generator crosses a side at
         # 1e-5 rad, and noise / 16 there is 1e-3 of what the raycast may be off by).
         with np.errstate(divide="ignore"):
-            noise = noise_len / (length[i] * cos_inc)
+            noise = noise_len[i] / (length[i] * cos_inc)
         pr = o[i] + tr[:, None] * d[i]
 
         def pair(j, k, pa=pa, pr=pr, ta=ta, t_out=t_out, gap=gap, noise=noise, i=i):
@@ -624,29 +637,77 @@ def _through_open_rim(cone: Cone, sides: int, o, d, lo, hi) -> np.ndarray:
     return rim
 
 
-def proxy_height(cone: Cone, origins, directions, t_min, t_max) -> float:
-    """How far the proxy of an infinite cone must reach for these lines.
+def proxy_heights(cone: Cone, origins, directions, t_min, t_max) -> np.ndarray:
+    """How high the proxy of an infinite cone must reach for each line (N,), before the margin.
 
-    Past every analytic hit (true cone) and every finite end of the lines, and past the point of
-    each line nearest the apex, with a margin, so that the raycast is not limited to where the
-    solver found something.
+    Past the line's analytic hits (true cone), its finite ends and its point nearest the apex,
+    so that the raycast is not limited to where the solver found something; NaN for a line
+    with none of them finite (an invalid one, which is not cast).
     """
-    heights = [cone.h_min]
-    hits = intersect(cone, origins, directions, t_min, t_max)
+    n = len(origins)
+    t_lo = np.broadcast_to(np.asarray(t_min, dtype=np.float64), (n,))
+    t_hi = np.broadcast_to(np.asarray(t_max, dtype=np.float64), (n,))
+    hits = intersect(cone, origins, directions, t_lo, t_hi)
+    rel = origins - cone.vertex
     with np.errstate(all="ignore"):
-        heights.extend(((hits.points - cone.vertex) @ cone.axis)[hits.count > 0].ravel())
-        for t in (t_min, t_max):
-            t = np.broadcast_to(t, (len(origins),))
-            finite = np.isfinite(t)
-            ends = origins[finite] + t[finite, None] * directions[finite]
-            heights.extend((ends - cone.vertex) @ cone.axis)
-        rel = origins - cone.vertex
         near = -np.einsum("ij,ij->i", rel, directions) / np.einsum("ij,ij->i", directions,
                                                                     directions)
-        heights.extend((rel + near[:, None] * directions) @ cone.axis)
-    heights = np.array(heights, dtype=np.float64)
-    top = float(np.abs(heights[np.isfinite(heights)]).max(initial=1.0))
-    return max(PROXY_MARGIN * top, 2 * cone.h_min + 1.0)
+        heights = [(hits.points - cone.vertex) @ cone.axis, (rel + near[:, None] * directions)
+                   @ cone.axis]
+        heights += [np.where(np.isfinite(t), (rel + t[:, None] * directions) @ cone.axis, np.nan)
+                    for t in (t_lo, t_hi)]
+        heights = np.abs(np.column_stack(heights))
+    need = np.where(np.isfinite(heights), heights, -np.inf).max(axis=1)
+    return np.where(need > -np.inf, np.maximum(need, cone.h_min), np.nan)
+
+
+def cast_proxy(cone: Cone, sides: int, origins, directions, t_min=-math.inf,
+               t_max=math.inf) -> RayHits:
+    """All hits of the lines with the n-sided proxy of cone (Caster.cast on proxy_polygons).
+
+    A proxy's 32-bit noise, part of every tolerance, scales with its size. An infinite cone's
+    proxy is therefore one of several, HEIGHT_CLASS apart in height, each cast by the lines whose
+    proxy_heights it covers (with PROXY_MARGIN): one proxy tall enough for the farthest line
+    would loosen the check of every hit near the apex. RayHits.ulp is then per line.
+    """
+    o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    n = len(o)
+    lo = np.broadcast_to(np.asarray(t_min, dtype=np.float64), (n,))
+    hi = np.broadcast_to(np.asarray(t_max, dtype=np.float64), (n,))
+    if math.isfinite(cone.height):
+        return Caster.from_polygons(*proxy_polygons(cone, sides)).cast(o, d, lo, hi)
+    need = proxy_heights(cone, o, d, lo, hi)
+    top = float(np.nanmax(need, initial=0.0))
+    if not top > 0:
+        top = 1.0  # every line through the apex only: any proxy will do
+    with np.errstate(all="ignore"):
+        # Class k covers the needs in (top / HEIGHT_CLASS^(k+1), top / HEIGHT_CLASS^k]; an
+        # invalid line goes with the tallest, below the last class all go into it.
+        k = np.floor(np.log(top / need) / math.log(HEIGHT_CLASS))
+    k = np.clip(np.nan_to_num(k, nan=0.0, posinf=HEIGHT_CLASSES - 1), 0,
+                HEIGHT_CLASSES - 1).astype(np.int64)
+    parts = []
+    for cls in np.unique(k):
+        rows = np.flatnonzero(k == cls)
+        height = max(PROXY_MARGIN * top / HEIGHT_CLASS**cls, 2 * cone.h_min)
+        caster = Caster.from_polygons(*proxy_polygons(cone, sides, height))
+        parts.append((rows, caster.cast(o[rows], d[rows], lo[rows], hi[rows])))
+    return _merge_hits(n, parts)
+
+
+def _merge_hits(n: int, parts) -> RayHits:
+    """One RayHits of n lines from the RayHits of disjoint subsets of them: (rows, hits)."""
+    line = np.concatenate([rows[r.line] for rows, r in parts])
+    # Stable: each line's hits come from one part, already sorted by t.
+    order = np.argsort(line, kind="stable")
+    ulp = np.zeros(n)
+    for rows, r in parts:
+        ulp[rows] = r.ulp
+    count = np.bincount(line, minlength=n).astype(np.int64)
+    start = np.concatenate(([0], np.cumsum(count)[:-1])).astype(np.int64)
+    return RayHits(line[order], np.concatenate([r.t for _, r in parts])[order],
+                   np.vstack([r.normal for _, r in parts])[order], count, start, ulp)
 
 
 def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256,
@@ -671,17 +732,14 @@ def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256
             caster = Caster.from_object(sc.obj, depsgraph)
             sides = sc.sides
             residual = fit_residual(sc.cone, caster.vertices)
+            ray = caster.cast(origins, directions, t_min, t_max)
         else:
             sides = proxy_sides
-            height = None
-            if not math.isfinite(sc.cone.height):
-                height = proxy_height(sc.cone, origins, directions, t_min, t_max)
-            caster = Caster.from_polygons(*proxy_polygons(sc.cone, sides, height or 1.0))
             residual = 0.0  # a proxy's vertices are the cone's own, to float32 rounding
+            ray = cast_proxy(sc.cone, sides, origins, directions, t_min, t_max)
         inverse = np.linalg.inv(sc.matrix_world)
         mine = table.cone == ci
         rows = _rows(line_key, table.batch[mine] * span + table.index[mine] + 1)
-        ray = caster.cast(origins, directions, t_min, t_max)
         points = table.points[mine] @ inverse[:3, :3].T + inverse[:3, 3]
         results += compare_sources(
             sc.cone, sides, origins, directions, t_min, t_max, rows, points, ray,

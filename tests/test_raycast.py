@@ -425,8 +425,8 @@ def test_verify_skips_unusable_cones_and_markers_as_line_sources():
 
 
 def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypatch):
-    """Thousands of line objects and hundreds of cones: one cast and one comparison per cone
-    (per pair, the fixed cost of each call alone would outlast a file's timeout)."""
+    """Thousands of line objects and hundreds of cones: one comparison per cone, each a cast of
+    all the lines (per pair, the fixed cost of each call alone would outlast a file's timeout)."""
     from addon.cones import split_selection
     from addon.lines import read_lines
     from addon.solve import solve
@@ -446,15 +446,15 @@ def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypat
         # The last hit of each (cone, batch) dropped: each pair must report its own line.
         last = {(c, b): i for i, (c, b) in enumerate(zip(table.cone, table.batch, strict=True))}
         table = table.take(np.setdiff1d(np.arange(len(table)), list(last.values())))
-        casts = []
-        cast = raycast.Caster.cast
-        monkeypatch.setattr(raycast.Caster, "cast",
-                            lambda self, *a, **k: casts.append(1) or cast(self, *a, **k))
+        compares = []
+        compare_sources = raycast.compare_sources
+        monkeypatch.setattr(raycast, "compare_sources",
+                            lambda *a, **k: compares.append(1) or compare_sources(*a, **k))
         results = raycast.verify_pairs(cones, batches, depsgraph, hits=table)
-        assert len(casts) == len(cones) == 2
+        assert len(compares) == len(cones) == 2
         assert [(r.cone, r.source) for r in results] == [
             (c.obj_name, b.obj_name) for c in cones for b in batches]
-        monkeypatch.setattr(raycast.Caster, "cast", cast)
+        first = np.cumsum([0] + [len(b) for b in batches])
         for r, (ci, bi) in zip(results, [(c, b) for c in range(2) for b in range(3)],
                                strict=True):
             # As compared on its own.
@@ -464,15 +464,20 @@ def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypat
             if sc.source == "MESH":
                 caster = raycast.Caster.from_object(sc.obj, depsgraph)
                 residual = raycast.fit_residual(sc.cone, caster.vertices)
-            else:  # the proxy reaches as far as all the lines need
+                ray = caster.cast(o, d, batch.t_min, batch.t_max)
+            else:  # the proxies reach as far as all the lines need: this batch's rows of them
                 every = [raycast.to_local(sc.matrix_world, b.origins, b.directions)
                          for b in batches]
-                height = raycast.proxy_height(
-                    sc.cone, np.vstack([e[0] for e in every]), np.vstack([e[1] for e in every]),
+                ray = raycast.cast_proxy(
+                    sc.cone, 256, np.vstack([e[0] for e in every]),
+                    np.vstack([e[1] for e in every]),
                     np.concatenate([b.t_min for b in batches]),
                     np.concatenate([b.t_max for b in batches]))
-                caster = raycast.Caster.from_polygons(*raycast.proxy_polygons(sc.cone, 256,
-                                                                              height))
+                lo, hi = first[bi], first[bi + 1]
+                mine = (ray.line >= lo) & (ray.line < hi)
+                ray = raycast.RayHits(ray.line[mine] - lo, ray.t[mine], ray.normal[mine],
+                                      ray.count[lo:hi], ray.start[lo:hi] - ray.start[lo],
+                                      np.broadcast_to(ray.ulp, (first[-1],))[lo:hi])
             mine = (table.cone == ci) & (table.batch == bi)
             rows = np.searchsorted(batch.index, table.index[mine]) if bi < 2 else np.zeros(
                 int(mine.sum()), dtype=np.int64)
@@ -480,10 +485,74 @@ def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypat
             alone = raycast.compare(
                 sc.cone, r.sides, o, d, batch.t_min, batch.t_max, rows,
                 table.points[mine] @ inverse[:3, :3].T + inverse[:3, 3],
-                caster.cast(o, d, batch.t_min, batch.t_max), matrix=sc.matrix_world,
-                names=(sc.obj_name, batch.obj_name), index=batch.index, residual=residual)
+                ray, matrix=sc.matrix_world, names=(sc.obj_name, batch.obj_name),
+                index=batch.index, residual=residual)
             assert r.as_dict() == alone.as_dict(), (r.cone, r.source)
         assert sum(not r.ok for r in results) == len(last)
+
+
+def spot_with_near_and_far_lines():
+    """A spot at the origin shining down -Z (half-angle 0.35), edges crossing it 0.5 and 1000
+    below the apex; its (cones, batches, depsgraph, HitTable)."""
+    from addon.cones import split_selection
+    from addon.lines import read_lines
+    from addon.solve import solve
+    from tests import scenes
+
+    scenes.reset()
+    scenes.add_spot(spot_size=0.7)
+    scenes.add_edges("Near", [(-1, 0.05, -0.5), (0.02, -1, -0.6)], [(1, 0.05, -0.5),
+                                                                     (0.02, 1, -0.4)])
+    scenes.add_edges("Far", [(-1000, 3, -1000)], [(1000, 3, -1000)])
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    cones, _, others = split_selection(list(bpy.context.scene.objects), depsgraph)
+    batches, _ = read_lines(others, depsgraph)
+    return cones, batches, depsgraph, solve(cones, batches)
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_a_wrong_spot_hit_near_the_apex_is_reported_beside_a_far_line(which):
+    """A spot's proxy is cast in height classes: one proxy tall enough for a line 1000 below
+    the apex has 32-bit noise of 1e-2, and a hit 0.5 below it moved by 1% of that (2e-3)
+    passed unseen."""
+    from tests import scenes
+
+    with scenes.add_on_registered():
+        cones, batches, depsgraph, table = spot_with_near_and_far_lines()
+        results = raycast.verify_pairs(cones, batches, depsgraph, hits=table)
+        assert [(r.source, r.ok, r.grazing, r.matched) for r in results] == [
+            ("Near", True, 0, 4), ("Far", True, 0, 2)]
+        near = np.flatnonzero(table.batch == [b.obj_name for b in batches].index("Near"))
+        moved = table.points.copy()
+        hit = near[2 * which]
+        moved[hit] += 0.01 * np.linalg.norm(moved[hit]) * np.array(
+            [(1, 0, 0), (0, 1, 0.1)][which]) / np.linalg.norm([(1, 0, 0), (0, 1, 0.1)][which])
+        results = raycast.verify_pairs(cones, batches, depsgraph,
+                                       hits=table.take(np.arange(len(table)), moved))
+        assert [(r.source, r.ok) for r in results] == [("Near", False), ("Far", True)]
+        assert [m["line"] for m in results[0].mismatches] == [which]
+
+
+def test_spot_proxy_classes_cast_each_line_against_a_proxy_its_own_size():
+    """The near lines' hits carry the noise of a proxy about their own height, the far line's
+    that of one tall enough for it, and every line is cast once."""
+    from tests import scenes
+
+    with scenes.add_on_registered():
+        cones, batches, _, _ = spot_with_near_and_far_lines()
+        lines = raycast.stack_lines(batches)
+        o, d = raycast.to_local(cones[0].matrix_world, lines.origins, lines.directions)
+        need = raycast.proxy_heights(cones[0].cone, o, d, lines.t_min, lines.t_max)
+        np.testing.assert_allclose(need, [0.5, 0.6, 1000], rtol=1e-6)
+        ray = raycast.cast_proxy(cones[0].cone, 256, o, d, lines.t_min, lines.t_max)
+        assert list(ray.count) == [2, 2, 2]
+        # A proxy's size (the ulp's unit) is a few times its height, here 1.25 * 1000 / 4^k.
+        ratio = ray.ulp / raycast.ULP / np.array([1000 / 4**5, 1000 / 4**5, 1000])
+        assert np.all((ratio > 1) & (ratio < 3)), ratio
+        whole = raycast.Caster.from_polygons(*raycast.proxy_polygons(cones[0].cone, 256, 1250))
+        tall = whole.cast(o, d, lines.t_min, lines.t_max)
+        np.testing.assert_allclose(ray.t, tall.t, rtol=1e-4)
+        assert list(ray.line) == list(tall.line)
 
 
 def test_verify_casts_a_linked_cone_against_its_own_mesh_beside_a_local_namesake(tmp_path):

@@ -319,17 +319,13 @@ def markers_vs_raycast(cones, markers, move=None, drop=None):
         for source, (o, d, t_min, t_max) in sources.items():
             lo, ld = to_world(inverse, o, d)
             if obj.type == "MESH":
-                caster = raycast.Caster.from_object(obj, depsgraph)
+                ray = raycast.Caster.from_object(obj, depsgraph).cast(lo, ld, t_min, t_max)
             else:
-                height = None if math.isfinite(cone.height) else raycast.proxy_height(
-                    cone, lo, ld, t_min, t_max)
-                caster = raycast.Caster.from_polygons(*raycast.proxy_polygons(cone, sides,
-                                                                              height))
+                ray = raycast.cast_proxy(cone, sides, lo, ld, t_min, t_max)
             mine = [(max(i, 0), p) for c, s, i, p in located if c == name and s == source]
             rows = np.array([i for i, _ in mine], dtype=np.int64)
             points = np.array([p for _, p in mine]).reshape(-1, 3) @ inverse[:3, :3].T
             points += inverse[:3, 3]
-            ray = caster.cast(lo, ld, t_min, t_max)
             results.append(raycast.compare(cone, sides, lo, ld, t_min, t_max, rows, points, ray,
                                            matrix=m, names=(name, source)))
     return results
