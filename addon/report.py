@@ -19,7 +19,9 @@ import json
 import math
 import os
 import re
+import signal
 import stat
+import threading
 import xml.etree.ElementTree as ET
 
 ROW_KEYS = ("path", "status", "error", "cones", "lines", "hits", "raycast_hits",
@@ -197,15 +199,45 @@ def _write_atomically(path: str, text: str) -> None:
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     partial = f"{path}.partial"
+    with _interrupts_held():
+        try:
+            with open(partial, "w", encoding="utf-8") as f:
+                f.write(text)
+            os.replace(partial, path)
+        except BaseException:
+            # A full disk or a folder in the way: leave no half-written report behind.
+            with contextlib.suppress(OSError):
+                os.remove(partial)
+            raise
+
+
+@contextlib.contextmanager
+def _interrupts_held():
+    """SIGINT and SIGTERM held back while the block runs, then delivered as they would have
+    been (KeyboardInterrupt, the checker's Interrupted, or death by the signal).
+
+    The reports are written after a first Ctrl+C stopped the run: a second one, landing
+    between the write and the rename or in the removal of a failed write, left REPORT.partial
+    behind, and under SIG_DFL (a Blender binary's, once the run's handlers are gone) it killed
+    the process before anything could remove it. Not around a write into a pipe: one without
+    a reader blocks, and Ctrl+C must still end that."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # Python runs signal handlers in the main thread only: none can land here
+        return
+    caught = []
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        # None: a handler that Python did not install (Blender's), which cannot be put back;
+        # nor does it raise in Python code.
+        if signal.getsignal(sig) is not None:
+            previous[sig] = signal.signal(sig, lambda signum, frame: caught.append(signum))
     try:
-        with open(partial, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(partial, path)
-    except OSError:
-        # A full disk or a folder in the way: leave no half-written report behind.
-        with contextlib.suppress(OSError):
-            os.remove(partial)
-        raise
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for sig in dict.fromkeys(caught):
+            signal.raise_signal(sig)
 
 
 # ---------------------------------------------------------------------------------------- text

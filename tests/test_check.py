@@ -1633,3 +1633,74 @@ def test_a_python_without_bpy_or_numpy_is_told_how_to_run_the_checker(missing, t
     if missing == "bpy":  # numpy is needed to read the options, before any report is named
         assert [(row["path"], row["error"][:20]) for row in _report(out)["files"]] == [
             ("(run refused)", "the run was refused:")]
+
+
+@pytest.fixture
+def ctrl_c_raises():
+    """SIGINT raising KeyboardInterrupt in this process, as in a plain Python (inside a Blender
+    binary its own handler would only note it)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
+
+
+@pytest.mark.parametrize("write", ["write_json", "write_junit"])
+@pytest.mark.parametrize("when", ["before_the_rename", "while_removing_a_failed_one"])
+def test_a_second_ctrl_c_while_a_report_is_written_leaves_no_partial_file(
+        tmp_path, monkeypatch, ctrl_c_raises, write, when):
+    """The first Ctrl+C stopped the run, which is writing its reports: a second one, a real
+    SIGINT sent to this process twice just before the rename of REPORT.partial (or during its
+    removal after the rename failed: a folder in the way), comes after the report is whole (or
+    gone), as the KeyboardInterrupt it was, and leaves no REPORT.partial behind."""
+    from addon import report
+
+    rows = [report.error_row("x.blend", "not checked: the run was interrupted")]
+    target = tmp_path / "r.out"
+    name = "replace" if when == "before_the_rename" else "remove"
+    if name == "remove":
+        (target / "inside").mkdir(parents=True)  # os.replace cannot put a file over it
+    real = getattr(os, name)
+
+    def interrupted(*args):
+        signal.raise_signal(signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)
+        return real(*args)
+
+    monkeypatch.setattr(os, name, interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        getattr(report, write)(str(target), rows)
+    monkeypatch.undo()
+    assert os.listdir(tmp_path) == ["r.out"]
+    if name == "remove":
+        assert os.listdir(target) == ["inside"]
+    elif write == "write_json":
+        assert json.loads(target.read_text(encoding="utf-8"))["files"] == [
+            report.public(rows[0])]
+    else:
+        assert ET.parse(target).getroot().get("errors") == "1"
+
+
+# Writes a JSON report to argv[1] with SIGINT at its default action (a Blender binary's, once the
+# run's handlers are gone), a real SIGINT arriving just before the rename.
+DEFAULT_ACTION_WRITER = """\
+import os, signal, sys
+sys.path.insert(0, sys.argv[2])
+from addon import report
+signal.signal(signal.SIGINT, signal.SIG_DFL)
+replace = os.replace
+def interrupted(*args):
+    os.kill(os.getpid(), signal.SIGINT)
+    return replace(*args)
+os.replace = interrupted
+report.write_json(sys.argv[1], [report.error_row("x.blend", "not checked")])
+print("not killed")
+"""
+
+
+def test_a_ctrl_c_that_kills_the_writer_comes_after_the_report_is_whole(tmp_path):
+    target = tmp_path / "r.json"
+    result = subprocess.run([sys.executable, "-c", DEFAULT_ACTION_WRITER, str(target), ROOT],
+                            capture_output=True, text=True, timeout=TIMEOUT)
+    assert result.returncode == -signal.SIGINT, result.stdout + result.stderr
+    assert os.listdir(tmp_path) == ["r.json"]
+    assert [row["path"] for row in _report(target)["files"]] == ["x.blend"]
