@@ -1354,8 +1354,9 @@ def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_t
     """Write a copy of the open file at target with the expectations or the markers added.
 
     The expectations are put back as they were afterwards, so that the markers copy written
-    next has the scene's own; the markers stay in the open file (written last, and the next
-    file checked replaces the open one)."""
+    next has the scene's own. The markers replace the add-on's earlier ones, as the operator's
+    Replace does, and stay in the open file (written last, and the next file checked replaces
+    the open one)."""
     if os.path.exists(target) and os.path.samefile(target, original):
         raise CheckError(f"refusing to overwrite the original with a copy: {target}")
     if report.read_only(target):
@@ -1387,6 +1388,9 @@ def _save_copy(bpy, original, target, scene, *, counts=None, hits=None, marker_t
         return
     table, cones, batches = hits
     collection = markers.ensure_collection(scene, DEFAULT_COLLECTION)
+    # As the operator's Replace: the strays of a deleted collection first, as they hold the
+    # names the new markers take (which would end in .001 beside them).
+    markers.remove(markers.strays(scene))
     markers.clear(collection)
     if table is not None and len(table):
         if marker_type == "VERTICES":

@@ -1704,3 +1704,75 @@ def test_a_ctrl_c_that_kills_the_writer_comes_after_the_report_is_whole(tmp_path
     assert result.returncode == -signal.SIGINT, result.stdout + result.stderr
     assert os.listdir(tmp_path) == ["r.json"]
     assert [row["path"] for row in _report(target)["files"]] == ["x.blend"]
+
+
+# Saves SOURCE's scene at TARGET with the operator's markers of two earlier runs: one into
+# "Old Hits", a collection then deleted as the Outliner deletes one (its objects move to the
+# scene's collection), and one into "Cone Hits" (whose names, taken, end in .001).
+EARLIER_MARKERS = """\
+import os, sys, bpy
+root, source, target = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+sys.path.insert(0, root)
+import addon
+addon.register()
+bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
+for obj in bpy.context.view_layer.objects:
+    obj.select_set(True)
+scene = bpy.context.scene
+for collection in ("Old Hits", "Cone Hits"):
+    assert bpy.ops.object.cone_intersect(collection=collection) == {"FINISHED"}
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(not obj.get("cone_hits_marker"))
+old = bpy.data.collections["Old Hits"]
+for obj in old.objects:
+    scene.collection.objects.link(obj)
+bpy.data.collections.remove(old)
+print("MARKERS", sum(obj.get("cone_hits_marker") == 1 for obj in bpy.data.objects))
+bpy.ops.wm.save_as_mainfile(filepath=target)
+sys.stdout.flush()
+os._exit(0)
+"""
+
+# Prints the add-on's markers of the file at argv: (name, the collections holding it).
+MARKER_LISTER = """\
+import os, sys, bpy
+path = sys.argv[sys.argv.index("--") + 1] if "--" in sys.argv else sys.argv[1]
+bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
+print("MARKERS", sorted((obj.name, sorted(c.name for c in obj.users_collection))
+                        for obj in bpy.data.objects if obj.get("cone_hits_marker") == 1))
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def _markers(cli, tmp_path, path):
+    lister = tmp_path / "list_markers.py"
+    lister.write_text(MARKER_LISTER)
+    listed = cli.run_script(str(lister), str(path))
+    line = next((line for line in listed.stdout.splitlines() if line.startswith("MARKERS ")),
+                None)
+    assert line is not None, listed.stdout + listed.stderr
+    return eval(line.removeprefix("MARKERS "))  # a list of tuples, printed by repr
+
+
+def test_save_markers_replaces_an_earlier_runs_markers_and_strays_as_the_operator_does(
+        cli, files, tmp_path):
+    """The copy holds one marker per hit, each in "Cone Hits" under its own name: the markers
+    of earlier runs, in that collection or left in the scene by a deleted one, are replaced,
+    not kept beside the new ones (which took .001 names)."""
+    folder, _ = files
+    maker = tmp_path / "earlier_markers.py"
+    maker.write_text(EARLIER_MARKERS)
+    marked = tmp_path / "scenes" / "marked.blend"
+    marked.parent.mkdir()
+    made = cli.run_script(str(maker), ROOT, str(folder / "good.blend"), str(marked))
+    assert "MARKERS 16" in made.stdout, made.stdout + made.stderr
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    shutil.copy(folder / "good.blend", fresh / "marked.blend")
+    for scenes, out in ((marked.parent, "markers"), (fresh, "fresh_markers")):
+        result = cli.run(scenes / "marked.blend", "--save-markers", tmp_path / out)
+        assert result.returncode == 0, result.stdout + result.stderr
+    wanted = _markers(cli, tmp_path, tmp_path / "fresh_markers" / "marked.blend")
+    assert len(wanted) == 8 and all(places == ["Cone Hits"] for _, places in wanted), wanted
+    assert _markers(cli, tmp_path, tmp_path / "markers" / "marked.blend") == wanted
