@@ -35,6 +35,9 @@ EXIT_CODES = {"pass": 0, "fail": 1, "error": 2}
 XML_FORBIDDEN = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
 # Control characters made visible in the text table (a terminal would act on them).
 CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
+# What printable_name() spells out: the control characters and a backslash, but not the one
+# starting the \xff of a byte that is not UTF-8 (displayable(): always 80 to ff, lower case).
+NAME_SPELLED = re.compile("[\x00-\x1f\x7f-\x9f]|\\\\(?!x[89a-f][0-9a-f])")
 
 
 def displayable(text: str) -> str:
@@ -297,13 +300,13 @@ class Table:
     """Rows printed as they come, with columns sized for the longest file name."""
 
     def __init__(self, paths: list[str], stream):
-        self.width = max([len(HEADER[0]), *(len(printable(p)) for p in paths)])
+        self.width = max([len(HEADER[0]), *(len(printable_name(p)) for p in paths)])
         self.stream = stream
         self._line(HEADER)
 
     def _line(self, cells):
         file, cones, lines, hits, deviation, grazing, status = cells
-        self._write(f"{printable(file):<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
+        self._write(f"{file:<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
                     f"{deviation:>17}  {grazing:>7}  {printable(status)}\n")
 
     def _write(self, text: str) -> None:
@@ -311,7 +314,7 @@ class Table:
             self.stream = None
 
     def row(self, row: dict) -> None:
-        self._line((row["path"], _number(row["cones"]), _number(row["lines"]),
+        self._line((printable_name(row["path"]), _number(row["cones"]), _number(row["lines"]),
                     _number(row["hits"]), _deviation(row), _number(row["grazing"]),
                     _status(row)))
 
@@ -328,9 +331,25 @@ def printable(text: str) -> str:
     return CONTROL.sub(_spelled_out, displayable(text))
 
 
+def printable_name(name: str) -> str:
+    """name (a file's, a cone's) as the table, the progress lines and the JUnit XML show it:
+    printable, and told apart from every other name as far as the JSON tells them apart. A
+    control character is spelled as Python spells it (\\x01, \\n; \\u0085 from U+0080 on, as
+    \\x85 is the byte escape of displayable()), and so a backslash is spelled \\\\, but for the
+    one starting a byte escape: "a\\x01.blend" written with a backslash is another file than
+    the one with the control character."""
+    return NAME_SPELLED.sub(_name_spelled_out, displayable(name))
+
+
 def _spelled_out(match) -> str:
     # As Python spells it in a string: \x01, \n, \uffff.
     return match[0].encode("unicode_escape").decode("ascii")
+
+
+def _name_spelled_out(match) -> str:
+    if "\x80" <= match[0] <= "\x9f":
+        return f"\\u{ord(match[0]):04x}"
+    return _spelled_out(match)
 
 
 # --------------------------------------------------------------------------------------- JUnit
@@ -340,8 +359,9 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
     """One test case per file (classname "cone_hits.check") and one per failing cone of a file
     (classname: the file), so a CI's test view lists both the broken files and the cones.
 
-    Their names are the table's (printable()): control characters spelled out, so that names
-    differing only by one (which XML cannot hold, or a CI's view would not show) stay apart."""
+    Their names are the table's (printable_name()): control characters spelled out, so that
+    names differing only by one (which XML cannot hold, or a CI's view would not show) stay
+    apart."""
     suite = ET.Element("testsuite", name=name)
     cases = failures = errors = 0
     total_time = 0.0
@@ -349,7 +369,7 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
         seconds = row.get("_seconds") or 0.0
         total_time += seconds
         case = ET.SubElement(suite, "testcase", classname="cone_hits.check",
-                             name=printable(row["path"]), time=f"{seconds:.3f}")
+                             name=printable_name(row["path"]), time=f"{seconds:.3f}")
         cases += 1
         if row["status"] == "error":
             errors += 1
@@ -366,8 +386,8 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
         for mismatch in row["mismatches"]:
             by_cone.setdefault(mismatch["cone"], []).append(mismatch)
         for cone, mismatches in by_cone.items():
-            cone_case = ET.SubElement(suite, "testcase", classname=printable(row["path"]),
-                                      name=printable(f"cone {cone}"), time="0")
+            cone_case = ET.SubElement(suite, "testcase", classname=printable_name(row["path"]),
+                                      name=f"cone {printable_name(cone)}", time="0")
             ET.SubElement(cone_case, "failure", message=mismatches[0]["message"],
                           type="fail").text = "\n".join(
                 json.dumps(m, sort_keys=True) for m in mismatches)

@@ -1776,3 +1776,30 @@ def test_save_markers_replaces_an_earlier_runs_markers_and_strays_as_the_operato
     wanted = _markers(cli, tmp_path, tmp_path / "fresh_markers" / "marked.blend")
     assert len(wanted) == 8 and all(places == ["Cone Hits"] for _, places in wanted), wanted
     assert _markers(cli, tmp_path, tmp_path / "markers" / "marked.blend") == wanted
+
+
+def test_a_name_spelling_an_escape_stays_apart_from_the_character_it_spells(cli, files,
+                                                                         tmp_path):
+    """The table, the progress lines and the JUnit XML spell a control character out (\\x01):
+    "a\\x01.blend" written with a backslash is another file, so its backslash is spelled \\\\
+    there. The byte escape of a name that is not UTF-8 (\\x85) keeps its one backslash, and the
+    control character U+0085 is spelled \\u0085 beside it. The JSON holds each name as it did."""
+    folder, _ = files
+    names = ["a\x01.blend", "a\\x01.blend", "d\x85.blend", os.fsdecode(b"d\x85.blend"),
+             "e.blend"]
+    for name in names:
+        shutil.copy(folder / "good.blend", tmp_path / name)
+    result = cli.run(tmp_path, "--jobs", "1", "--json", tmp_path / "r.json", "--junit",
+                     tmp_path / "r.xml")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert sorted(_rows(_report(tmp_path / "r.json"))) == sorted(
+        ["a\x01.blend", "a\\x01.blend", "d\x85.blend", "d\\x85.blend", "e.blend"])
+    spelled = sorted(["a\\x01.blend", "a\\\\x01.blend", "d\\u0085.blend", "d\\x85.blend",
+                      "e.blend"])
+    cases = ET.parse(tmp_path / "r.xml").getroot().iter("testcase")
+    assert sorted(os.path.basename(case.get("name")) for case in cases) == spelled
+    table = [line.split()[0] for line in result.stdout.splitlines() if ".blend " in line]
+    assert sorted(os.path.basename(path) for path in table) == spelled, result.stdout
+    progress = [line.rsplit(": ", 1)[0] for line in result.stderr.splitlines()
+                if line.startswith("[")]
+    assert sorted(os.path.basename(path) for path in progress) == spelled, result.stderr
