@@ -19,7 +19,9 @@ import json
 import math
 import os
 import re
+import signal
 import stat
+import threading
 import xml.etree.ElementTree as ET
 
 ROW_KEYS = ("path", "status", "error", "cones", "lines", "hits", "raycast_hits",
@@ -33,6 +35,9 @@ EXIT_CODES = {"pass": 0, "fail": 1, "error": 2}
 XML_FORBIDDEN = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
 # Control characters made visible in the text table (a terminal would act on them).
 CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
+# What printable_name() spells out: the control characters and a backslash, but not the one
+# starting the \xff of a byte that is not UTF-8 (displayable(): always 80 to ff, lower case).
+NAME_SPELLED = re.compile("[\x00-\x1f\x7f-\x9f]|\\\\(?!x[89a-f][0-9a-f])")
 
 
 def displayable(text: str) -> str:
@@ -197,15 +202,45 @@ def _write_atomically(path: str, text: str) -> None:
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     partial = f"{path}.partial"
+    with _interrupts_held():
+        try:
+            with open(partial, "w", encoding="utf-8") as f:
+                f.write(text)
+            os.replace(partial, path)
+        except BaseException:
+            # A full disk or a folder in the way: leave no half-written report behind.
+            with contextlib.suppress(OSError):
+                os.remove(partial)
+            raise
+
+
+@contextlib.contextmanager
+def _interrupts_held():
+    """SIGINT and SIGTERM held back while the block runs, then delivered as they would have
+    been (KeyboardInterrupt, the checker's Interrupted, or death by the signal).
+
+    The reports are written after a first Ctrl+C stopped the run: a second one, landing
+    between the write and the rename or in the removal of a failed write, left REPORT.partial
+    behind, and under SIG_DFL (a Blender binary's, once the run's handlers are gone) it killed
+    the process before anything could remove it. Not around a write into a pipe: one without
+    a reader blocks, and Ctrl+C must still end that."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # Python runs signal handlers in the main thread only: none can land here
+        return
+    caught = []
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        # None: a handler that Python did not install (Blender's), which cannot be put back;
+        # nor does it raise in Python code.
+        if signal.getsignal(sig) is not None:
+            previous[sig] = signal.signal(sig, lambda signum, frame: caught.append(signum))
     try:
-        with open(partial, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(partial, path)
-    except OSError:
-        # A full disk or a folder in the way: leave no half-written report behind.
-        with contextlib.suppress(OSError):
-            os.remove(partial)
-        raise
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for sig in dict.fromkeys(caught):
+            signal.raise_signal(sig)
 
 
 # ---------------------------------------------------------------------------------------- text
@@ -265,13 +300,13 @@ class Table:
     """Rows printed as they come, with columns sized for the longest file name."""
 
     def __init__(self, paths: list[str], stream):
-        self.width = max([len(HEADER[0]), *(len(printable(p)) for p in paths)])
+        self.width = max([len(HEADER[0]), *(len(printable_name(p)) for p in paths)])
         self.stream = stream
         self._line(HEADER)
 
     def _line(self, cells):
         file, cones, lines, hits, deviation, grazing, status = cells
-        self._write(f"{printable(file):<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
+        self._write(f"{file:<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
                     f"{deviation:>17}  {grazing:>7}  {printable(status)}\n")
 
     def _write(self, text: str) -> None:
@@ -279,7 +314,7 @@ class Table:
             self.stream = None
 
     def row(self, row: dict) -> None:
-        self._line((row["path"], _number(row["cones"]), _number(row["lines"]),
+        self._line((printable_name(row["path"]), _number(row["cones"]), _number(row["lines"]),
                     _number(row["hits"]), _deviation(row), _number(row["grazing"]),
                     _status(row)))
 
@@ -296,9 +331,25 @@ def printable(text: str) -> str:
     return CONTROL.sub(_spelled_out, displayable(text))
 
 
+def printable_name(name: str) -> str:
+    """name (a file's, a cone's) as the table, the progress lines and the JUnit XML show it:
+    printable, and told apart from every other name as far as the JSON tells them apart. A
+    control character is spelled as Python spells it (\\x01, \\n; \\u0085 from U+0080 on, as
+    \\x85 is the byte escape of displayable()), and so a backslash is spelled \\\\, but for the
+    one starting a byte escape: "a\\x01.blend" written with a backslash is another file than
+    the one with the control character."""
+    return NAME_SPELLED.sub(_name_spelled_out, displayable(name))
+
+
 def _spelled_out(match) -> str:
     # As Python spells it in a string: \x01, \n, \uffff.
     return match[0].encode("unicode_escape").decode("ascii")
+
+
+def _name_spelled_out(match) -> str:
+    if "\x80" <= match[0] <= "\x9f":
+        return f"\\u{ord(match[0]):04x}"
+    return _spelled_out(match)
 
 
 # --------------------------------------------------------------------------------------- JUnit
@@ -308,8 +359,9 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
     """One test case per file (classname "cone_hits.check") and one per failing cone of a file
     (classname: the file), so a CI's test view lists both the broken files and the cones.
 
-    Their names are the table's (printable()): control characters spelled out, so that names
-    differing only by one (which XML cannot hold, or a CI's view would not show) stay apart."""
+    Their names are the table's (printable_name()): control characters spelled out, so that
+    names differing only by one (which XML cannot hold, or a CI's view would not show) stay
+    apart."""
     suite = ET.Element("testsuite", name=name)
     cases = failures = errors = 0
     total_time = 0.0
@@ -317,7 +369,7 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
         seconds = row.get("_seconds") or 0.0
         total_time += seconds
         case = ET.SubElement(suite, "testcase", classname="cone_hits.check",
-                             name=printable(row["path"]), time=f"{seconds:.3f}")
+                             name=printable_name(row["path"]), time=f"{seconds:.3f}")
         cases += 1
         if row["status"] == "error":
             errors += 1
@@ -334,8 +386,8 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
         for mismatch in row["mismatches"]:
             by_cone.setdefault(mismatch["cone"], []).append(mismatch)
         for cone, mismatches in by_cone.items():
-            cone_case = ET.SubElement(suite, "testcase", classname=printable(row["path"]),
-                                      name=printable(f"cone {cone}"), time="0")
+            cone_case = ET.SubElement(suite, "testcase", classname=printable_name(row["path"]),
+                                      name=f"cone {printable_name(cone)}", time="0")
             ET.SubElement(cone_case, "failure", message=mismatches[0]["message"],
                           type="fail").text = "\n".join(
                 json.dumps(m, sort_keys=True) for m in mismatches)

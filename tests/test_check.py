@@ -1633,3 +1633,173 @@ def test_a_python_without_bpy_or_numpy_is_told_how_to_run_the_checker(missing, t
     if missing == "bpy":  # numpy is needed to read the options, before any report is named
         assert [(row["path"], row["error"][:20]) for row in _report(out)["files"]] == [
             ("(run refused)", "the run was refused:")]
+
+
+@pytest.fixture
+def ctrl_c_raises():
+    """SIGINT raising KeyboardInterrupt in this process, as in a plain Python (inside a Blender
+    binary its own handler would only note it)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
+
+
+@pytest.mark.parametrize("write", ["write_json", "write_junit"])
+@pytest.mark.parametrize("when", ["before_the_rename", "while_removing_a_failed_one"])
+def test_a_second_ctrl_c_while_a_report_is_written_leaves_no_partial_file(
+        tmp_path, monkeypatch, ctrl_c_raises, write, when):
+    """The first Ctrl+C stopped the run, which is writing its reports: a second one, a real
+    SIGINT sent to this process twice just before the rename of REPORT.partial (or during its
+    removal after the rename failed: a folder in the way), comes after the report is whole (or
+    gone), as the KeyboardInterrupt it was, and leaves no REPORT.partial behind."""
+    from addon import report
+
+    rows = [report.error_row("x.blend", "not checked: the run was interrupted")]
+    target = tmp_path / "r.out"
+    name = "replace" if when == "before_the_rename" else "remove"
+    if name == "remove":
+        (target / "inside").mkdir(parents=True)  # os.replace cannot put a file over it
+    real = getattr(os, name)
+
+    def interrupted(*args):
+        signal.raise_signal(signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)
+        return real(*args)
+
+    monkeypatch.setattr(os, name, interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        getattr(report, write)(str(target), rows)
+    monkeypatch.undo()
+    assert os.listdir(tmp_path) == ["r.out"]
+    if name == "remove":
+        assert os.listdir(target) == ["inside"]
+    elif write == "write_json":
+        assert json.loads(target.read_text(encoding="utf-8"))["files"] == [
+            report.public(rows[0])]
+    else:
+        assert ET.parse(target).getroot().get("errors") == "1"
+
+
+# Writes a JSON report to argv[1] with SIGINT at its default action (a Blender binary's, once the
+# run's handlers are gone), a real SIGINT arriving just before the rename.
+DEFAULT_ACTION_WRITER = """\
+import os, signal, sys
+sys.path.insert(0, sys.argv[2])
+from addon import report
+signal.signal(signal.SIGINT, signal.SIG_DFL)
+replace = os.replace
+def interrupted(*args):
+    os.kill(os.getpid(), signal.SIGINT)
+    return replace(*args)
+os.replace = interrupted
+report.write_json(sys.argv[1], [report.error_row("x.blend", "not checked")])
+print("not killed")
+"""
+
+
+def test_a_ctrl_c_that_kills_the_writer_comes_after_the_report_is_whole(tmp_path):
+    target = tmp_path / "r.json"
+    result = subprocess.run([sys.executable, "-c", DEFAULT_ACTION_WRITER, str(target), ROOT],
+                            capture_output=True, text=True, timeout=TIMEOUT)
+    assert result.returncode == -signal.SIGINT, result.stdout + result.stderr
+    assert os.listdir(tmp_path) == ["r.json"]
+    assert [row["path"] for row in _report(target)["files"]] == ["x.blend"]
+
+
+# Saves SOURCE's scene at TARGET with the operator's markers of two earlier runs: one into
+# "Old Hits", a collection then deleted as the Outliner deletes one (its objects move to the
+# scene's collection), and one into "Cone Hits" (whose names, taken, end in .001).
+EARLIER_MARKERS = """\
+import os, sys, bpy
+root, source, target = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+sys.path.insert(0, root)
+import addon
+addon.register()
+bpy.ops.wm.open_mainfile(filepath=source, load_ui=False, use_scripts=False)
+for obj in bpy.context.view_layer.objects:
+    obj.select_set(True)
+scene = bpy.context.scene
+for collection in ("Old Hits", "Cone Hits"):
+    assert bpy.ops.object.cone_intersect(collection=collection) == {"FINISHED"}
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(not obj.get("cone_hits_marker"))
+old = bpy.data.collections["Old Hits"]
+for obj in old.objects:
+    scene.collection.objects.link(obj)
+bpy.data.collections.remove(old)
+print("MARKERS", sum(obj.get("cone_hits_marker") == 1 for obj in bpy.data.objects))
+bpy.ops.wm.save_as_mainfile(filepath=target)
+sys.stdout.flush()
+os._exit(0)
+"""
+
+# Prints the add-on's markers of the file at argv: (name, the collections holding it).
+MARKER_LISTER = """\
+import os, sys, bpy
+path = sys.argv[sys.argv.index("--") + 1] if "--" in sys.argv else sys.argv[1]
+bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
+print("MARKERS", sorted((obj.name, sorted(c.name for c in obj.users_collection))
+                        for obj in bpy.data.objects if obj.get("cone_hits_marker") == 1))
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def _markers(cli, tmp_path, path):
+    lister = tmp_path / "list_markers.py"
+    lister.write_text(MARKER_LISTER)
+    listed = cli.run_script(str(lister), str(path))
+    line = next((line for line in listed.stdout.splitlines() if line.startswith("MARKERS ")),
+                None)
+    assert line is not None, listed.stdout + listed.stderr
+    return eval(line.removeprefix("MARKERS "))  # a list of tuples, printed by repr
+
+
+def test_save_markers_replaces_an_earlier_runs_markers_and_strays_as_the_operator_does(
+        cli, files, tmp_path):
+    """The copy holds one marker per hit, each in "Cone Hits" under its own name: the markers
+    of earlier runs, in that collection or left in the scene by a deleted one, are replaced,
+    not kept beside the new ones (which took .001 names)."""
+    folder, _ = files
+    maker = tmp_path / "earlier_markers.py"
+    maker.write_text(EARLIER_MARKERS)
+    marked = tmp_path / "scenes" / "marked.blend"
+    marked.parent.mkdir()
+    made = cli.run_script(str(maker), ROOT, str(folder / "good.blend"), str(marked))
+    assert "MARKERS 16" in made.stdout, made.stdout + made.stderr
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    shutil.copy(folder / "good.blend", fresh / "marked.blend")
+    for scenes, out in ((marked.parent, "markers"), (fresh, "fresh_markers")):
+        result = cli.run(scenes / "marked.blend", "--save-markers", tmp_path / out)
+        assert result.returncode == 0, result.stdout + result.stderr
+    wanted = _markers(cli, tmp_path, tmp_path / "fresh_markers" / "marked.blend")
+    assert len(wanted) == 8 and all(places == ["Cone Hits"] for _, places in wanted), wanted
+    assert _markers(cli, tmp_path, tmp_path / "markers" / "marked.blend") == wanted
+
+
+def test_a_name_spelling_an_escape_stays_apart_from_the_character_it_spells(cli, files,
+                                                                         tmp_path):
+    """The table, the progress lines and the JUnit XML spell a control character out (\\x01):
+    "a\\x01.blend" written with a backslash is another file, so its backslash is spelled \\\\
+    there. The byte escape of a name that is not UTF-8 (\\x85) keeps its one backslash, and the
+    control character U+0085 is spelled \\u0085 beside it. The JSON holds each name as it did."""
+    folder, _ = files
+    names = ["a\x01.blend", "a\\x01.blend", "d\x85.blend", os.fsdecode(b"d\x85.blend"),
+             "e.blend"]
+    for name in names:
+        shutil.copy(folder / "good.blend", tmp_path / name)
+    result = cli.run(tmp_path, "--jobs", "1", "--json", tmp_path / "r.json", "--junit",
+                     tmp_path / "r.xml")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert sorted(_rows(_report(tmp_path / "r.json"))) == sorted(
+        ["a\x01.blend", "a\\x01.blend", "d\x85.blend", "d\\x85.blend", "e.blend"])
+    spelled = sorted(["a\\x01.blend", "a\\\\x01.blend", "d\\u0085.blend", "d\\x85.blend",
+                      "e.blend"])
+    cases = ET.parse(tmp_path / "r.xml").getroot().iter("testcase")
+    assert sorted(os.path.basename(case.get("name")) for case in cases) == spelled
+    table = [line.split()[0] for line in result.stdout.splitlines() if ".blend " in line]
+    assert sorted(os.path.basename(path) for path in table) == spelled, result.stdout
+    progress = [line.rsplit(": ", 1)[0] for line in result.stderr.splitlines()
+                if line.startswith("[")]
+    assert sorted(os.path.basename(path) for path in progress) == spelled, result.stderr
