@@ -495,7 +495,7 @@ def _check(args) -> int:
             # The path as the table prints it: a newline or an escape sequence in a name must
             # not break the progress lines or act on the terminal.
             report.say(sys.stderr, f"[{finished}/{len(rows)} {time.monotonic() - started:.0f} s] "
-                       f"{report.printable_name(row['path'])}: {row['status']}\n")
+                       f"{report.printable_name(row['path'], path=True)}: {row['status']}\n")
         # Rows in the order of the file list, each as soon as those before it are done.
         while printed < len(rows) and rows[printed] is not None:
             table.row(rows[printed])

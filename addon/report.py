@@ -300,7 +300,7 @@ class Table:
     """Rows printed as they come, with columns sized for the longest file name."""
 
     def __init__(self, paths: list[str], stream):
-        self.width = max([len(HEADER[0]), *(len(printable_name(p)) for p in paths)])
+        self.width = max([len(HEADER[0]), *(len(printable_name(p, path=True)) for p in paths)])
         self.stream = stream
         self._line(HEADER)
 
@@ -314,9 +314,9 @@ class Table:
             self.stream = None
 
     def row(self, row: dict) -> None:
-        self._line((printable_name(row["path"]), _number(row["cones"]), _number(row["lines"]),
-                    _number(row["hits"]), _deviation(row), _number(row["grazing"]),
-                    _status(row)))
+        self._line((printable_name(row["path"], path=True), _number(row["cones"]),
+                    _number(row["lines"]), _number(row["hits"]), _deviation(row),
+                    _number(row["grazing"]), _status(row)))
 
     def summary(self, rows: list[dict], seconds: float | None = None) -> None:
         s = summary(rows)
@@ -331,13 +331,17 @@ def printable(text: str) -> str:
     return CONTROL.sub(_spelled_out, displayable(text))
 
 
-def printable_name(name: str) -> str:
-    """name (a file's, a cone's) as the table, the progress lines and the JUnit XML show it:
-    printable, and told apart from every other name as far as the JSON tells them apart. A
-    control character is spelled as Python spells it (\\x01, \\n; \\u0085 from U+0080 on, as
-    \\x85 is the byte escape of displayable()), and so a backslash is spelled \\\\, but for the
-    one starting a byte escape: "a\\x01.blend" written with a backslash is another file than
-    the one with the control character."""
+def printable_name(name: str, *, path: bool = False) -> str:
+    """name (a file's path, a cone's name) as the table, the progress lines and the JUnit XML
+    show it: printable, and told apart from every other name as far as the JSON tells them
+    apart. A control character is spelled as Python spells it (\\x01, \\n; \\u0085 from U+0080
+    on, as \\x85 is the byte escape of displayable()), and so a backslash is spelled \\\\, but
+    for the one starting a byte escape: "a\\x01.blend" written with a backslash is another file
+    than the one with the control character. Not in a path on Windows, where a backslash is the
+    separator (doubled, every path would read wrong) and no file name holds one or a control
+    character."""
+    if path and os.sep == "\\":
+        return printable(name)
     return NAME_SPELLED.sub(_name_spelled_out, displayable(name))
 
 
@@ -369,7 +373,7 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
         seconds = row.get("_seconds") or 0.0
         total_time += seconds
         case = ET.SubElement(suite, "testcase", classname="cone_hits.check",
-                             name=printable_name(row["path"]), time=f"{seconds:.3f}")
+                             name=printable_name(row["path"], path=True), time=f"{seconds:.3f}")
         cases += 1
         if row["status"] == "error":
             errors += 1
@@ -386,7 +390,8 @@ def write_junit(path: str, rows: list[dict], name: str = "cone-hits check") -> N
         for mismatch in row["mismatches"]:
             by_cone.setdefault(mismatch["cone"], []).append(mismatch)
         for cone, mismatches in by_cone.items():
-            cone_case = ET.SubElement(suite, "testcase", classname=printable_name(row["path"]),
+            cone_case = ET.SubElement(suite, "testcase",
+                                      classname=printable_name(row["path"], path=True),
                                       name=f"cone {printable_name(cone)}", time="0")
             ET.SubElement(cone_case, "failure", message=mismatches[0]["message"],
                           type="fail").text = "\n".join(

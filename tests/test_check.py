@@ -1803,3 +1803,18 @@ def test_a_name_spelling_an_escape_stays_apart_from_the_character_it_spells(cli,
     progress = [line.rsplit(": ", 1)[0] for line in result.stderr.splitlines()
                 if line.startswith("[")]
     assert sorted(os.path.basename(path) for path in progress) == spelled, result.stderr
+
+
+def test_a_windows_path_keeps_its_backslashes_and_a_cone_name_still_spells_them(monkeypatch):
+    """On Windows a backslash is the path separator (and no file name holds one, nor a control
+    character): doubled, every path of the table and the JUnit XML would read wrong. A cone's
+    name is no path, so its backslash is still spelled out there."""
+    from addon import report
+
+    windows = "C:\\scenes\\a.blend"
+    assert report.printable_name(windows, path=True) == "C:\\\\scenes\\\\a.blend"
+    assert report.printable_name("Cone\\x01") == "Cone\\\\x01"
+    monkeypatch.setattr(os, "sep", "\\")
+    assert report.printable_name(windows, path=True) == windows
+    assert report.printable_name("Cone\\x01") == "Cone\\\\x01"
+    assert report.printable_name("C:\\a\x01.blend", path=True) == "C:\\a\\x01.blend"
