@@ -1174,7 +1174,9 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
         notes.insert(0, "nothing to check: " + (
             "no cones" if not cones else "no lines") + " in the scene")
     if expected is not None:
-        row["mismatches"] += _count_mismatches(counts, expected)
+        unseen = [name for name in expected if name not in counts]
+        row["mismatches"] += _count_mismatches(
+            counts, expected, _why_not_cones(bpy, unseen, objects, names, depsgraph))
     if row["mismatches"]:
         row["status"] = "fail"
     row["_note"] = "; ".join(notes) or None
@@ -1310,7 +1312,34 @@ def _expectations(scene):
     return expected
 
 
-def _count_mismatches(counts: dict, expected: dict) -> list[dict]:
+def _why_not_cones(bpy, wanted, objects, enabled: set[str], depsgraph) -> dict[str, str]:
+    """Why each of the names in wanted (expected cones that the scene has no cone of) is none:
+    the fit's or the type's reason, disabled, not in the view layer, no such object. A cone
+    that a modifier or an edit made no cone is checked as lines, and its count's mismatch alone
+    would not say so."""
+    from .cones import NotACone, read_cone
+
+    in_layer = {obj.name_full: obj for obj in objects}
+    in_file = {obj.name_full for obj in bpy.data.objects}
+    why = {}
+    for name in wanted:
+        obj = in_layer.get(name)
+        if obj is None:
+            why[name] = ("not in the view layer: in an excluded collection or not in this scene"
+                         if name in in_file else "no object has that name")
+        elif name not in enabled:
+            why[name] = "disabled in viewports"
+        else:
+            try:
+                read_cone(obj, depsgraph)
+            except NotACone as exc:
+                why[name] = str(exc)
+    return why
+
+
+def _count_mismatches(counts: dict, expected: dict, why: dict) -> list[dict]:
+    """One mismatch per cone whose count differs from its expectation; why: name -> why an
+    expected cone is not one (_why_not_cones)."""
     mismatches = []
     for name in sorted(set(counts) | set(expected)):
         found, wanted = counts.get(name), expected.get(name)
@@ -1318,6 +1347,8 @@ def _count_mismatches(counts: dict, expected: dict) -> list[dict]:
             continue
         if found is None:
             message = f"cone {name!r} is expected ({wanted} hits) but is not a cone in the scene"
+            if name in why:
+                message += f" ({why[name]})"
         elif wanted is None:
             message = f"cone {name!r} has {found} hits and no stored expectation"
         else:

@@ -1260,6 +1260,23 @@ def test_collection_picks_a_linked_collection_by_its_full_name(cli, tricky, tmp_
         "collection name 'Set' is ambiguous: give one of 'Set', 'Set [set.blend]'")
 
 
+def test_an_expected_cone_that_is_none_fails_saying_why(cli, tricky, tmp_path):
+    result = cli.run(tricky / "unseen_cones.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 1, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    why = {m["cone"]: m["message"].removeprefix(
+        f"cone {m['cone']!r} is expected ({m['expected']} hits) but is not a cone in the scene ")
+        for m in row["mismatches"]}
+    assert why == {
+        "Smooth": "(vertices are not on one or two rings around an axis)",
+        "Off": "(disabled in viewports)",
+        "Shelved": "(not in the view layer: in an excluded collection or not in this scene)",
+        "Flood": "(not an acute cone (spot size 180°))",
+        "Gone": "(no object has that name)",
+    }
+    assert "but is not a cone in the scene (disabled in viewports)" in result.stdout
+
+
 def test_collection_instances_are_not_lines_and_are_noted(cli, tricky, tmp_path):
     result = cli.run(tricky / "instanced.blend", "--json", tmp_path / "r.json")
     assert result.returncode == 0, result.stdout + result.stderr

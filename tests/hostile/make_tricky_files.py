@@ -40,6 +40,10 @@ Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"C
 - nested.blend: a cone and "Holder", linked from nest/outer.blend, whose mesh (an edge along x
   at z = 0, two hits) outer.blend links from nest/inner/beam.blend: a nested library.
   Expected {"Cone": 2}.
+- unseen_cones.blend: "Beam", an edge along x at z = 0, and none of the cones that its stored
+  expectation names: "Smooth" (Add › Mesh › Cone with a Subdivision Surface modifier), "Off"
+  (a cone disabled in viewports), "Shelved" (a cone in a collection excluded from the view
+  layer), "Flood" (a spot of 180°) and "Gone" (no object).
 - nested_missing.blend: the same through nest/outer_gone.blend, whose mesh comes from
   nest/inner/gone.blend, which is deleted after saving.
 """
@@ -236,10 +240,26 @@ def nested(out):
     os.remove(_nested(out, "nested_missing.blend", "outer_gone.blend", "gone.blend"))
 
 
+def unseen_cones(out):
+    scenes.reset()
+    scenes.add_cone("Smooth").modifiers.new("Subdivision", "SUBSURF")
+    off = scenes.add_cone("Off", location=(5, 0, 0))
+    shelf = bpy.data.collections.new("Shelf")
+    bpy.context.scene.collection.children.link(shelf)
+    scenes.move_to_collection(scenes.add_cone("Shelved", location=(10, 0, 0)), shelf)
+    scenes.add_spot("Flood", spot_size=math.pi, location=(0, 0, 5))
+    scenes.add_edges("Beam", [(-3, 0, 0)], [(13, 0, 0)])
+    bpy.context.view_layer.update()
+    off.hide_viewport = True
+    bpy.context.view_layer.layer_collection.children["Shelf"].exclude = True
+    scenes.save(os.path.join(out, "unseen_cones.blend"),
+                {"Smooth": 2, "Off": 2, "Shelved": 2, "Flood": 0, "Gone": 1})
+
+
 def main(out):
     os.makedirs(out, exist_ok=True)
     for build in (disabled, depended_on, instanced, instancers, two_scenes, name_clash, linked_set,
-                  missing_library, object_gone, nested):
+                  missing_library, object_gone, nested, unseen_cones):
         build(out)
 
 
