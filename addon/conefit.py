@@ -89,8 +89,6 @@ def _ring_angles(radial, axis):
 def _check_ring(h, rho, phi, tol):
     """Raise unless the ring is planar, circular and a regular polygon; return its phase."""
     n = len(h)
-    if n < 3:
-        raise NotACone("a ring has fewer than 3 vertices")
     if np.ptp(h) > tol:
         raise NotACone("a ring is not planar")
     radius = rho.mean()
@@ -140,6 +138,13 @@ def _fit_axis(v, c, axis, tol):
     labels = _clusters(h[ring_rows], tol)
     if labels.max() > 1:
         raise NotACone("vertices are not on one or two rings around an axis")
+    fewest = np.bincount(labels).min()
+    if fewest < 3:
+        # Add › Mesh › Cone makes rings of 3 or more: these are vertices moved off their ring
+        # (or the apex off the axis) by more than the tolerance. Said before the other ring is
+        # checked, which lacks them (and would read as "not a regular polygon").
+        raise NotACone(("a vertex lies" if fewest == 1 else "two vertices lie")
+                       + " off the rings and the axis")
     phi = _ring_angles(radial[ring_rows], axis)
     rings, phases = [], []
     for label in range(labels.max() + 1):

@@ -140,6 +140,21 @@ def test_one_vertex_moved_by_1e_3_of_the_size_is_not_a_cone(which):
             fit_cone(bent, edges, faces)
 
 
+@pytest.mark.parametrize(("moved", "coordinate", "step", "reason"), [
+    ([5], 2, 3e-5, "a vertex lies"), ([0], 2, -3e-5, "a vertex lies"),
+    ([5, 6], 2, 3e-5, "two vertices lie"), ([32], 0, 3e-5, "a vertex lies")],
+    ids=["ring vertex up", "ring vertex down", "two ring vertices up", "apex sideways"])
+def test_a_vertex_moved_just_past_the_tolerance_is_named_as_off_its_ring(moved, coordinate, step,
+                                                                         reason):
+    verts, edges, faces = cone_mesh()
+    # 3e-5 is twice the tolerance of this cone (4e-6 of its size and extent): a ring vertex
+    # moved along the axis, or the apex sideways, stands at a height of its own, on either
+    # side of its ring (the other ring vertices, checked first, would say "not regular").
+    bent = verts.copy()
+    bent[moved, coordinate] += step
+    refuses(f"^{reason} off the rings and the axis$", bent, edges, faces)
+
+
 def test_float32_noise_far_from_the_origin_is_still_a_cone():
     verts, edges, faces = cone_mesh(64, 1.0, 0.25)
     fit = fit_cone(posed(verts, seed=9, offset=(1000.0, -2000.0, 500.0))[0], edges, faces)
