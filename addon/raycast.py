@@ -70,8 +70,10 @@ the gap band, so the polygon may honestly hit or miss), when either reports TANG
 (a touch, a line along a generator or in a cap plane: the raycast of a line lying on or touching
 the surface is ill-defined; SEGMENT results are thus never compared, only counted as grazing),
 when a hit lies within the noise band of a finite end of the line's range (an edge ending on
-the surface), when such an end lies in the gap band itself (an edge of a dense mesh may lie
-wholly in it, crossing the polygon but neither cone), when the line passes an open cone's
+the surface), when such an end lies in the gap band itself or within the noise band of it (an
+edge of a dense mesh may lie wholly in it, crossing the polygon but neither cone; an edge of a
+wire copy of the mesh runs along the polygon's own edge a hair outside the true cone and past
+its rims, crossing no cone, not even the grown one below), when the line passes an open cone's
 open end within the rim's facet band (there the true surface can be crossed just past the rim
 and the polygon just before it), or when it passes within the noise band (16 times the noise
 above, as a length) of the apex, lies that close to a cap plane (or an open end's plane)
@@ -420,8 +422,7 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
                for (name, size), a, r in zip(sources, a_hits, r_hits, strict=True)]
     deviations, tolerances = [[] for _ in results], [[] for _ in results]
     rim = _through_open_rim(cone, sides, o, d, lo, hi)
-    end_in_gap = _end_in_gap(cone, sides, o, d, lo, hi)
-    at_apex, in_cap = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    at_apex, in_cap, end_in_gap = (np.zeros(n, dtype=bool) for _ in range(3))
     grown, deep = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
     for level in np.unique(noise_len):  # one, but one per proxy height class for a spot
         mine = np.flatnonzero(noise_len == level)
@@ -431,6 +432,7 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
         # shared vertex does), so lines that pass that close are grazing too.
         feature_band = level / COS_FLOOR
         at_apex[mine] = _near_apex(cone, om, dm, lm, hm, feature_band)
+        end_in_gap[mine] = _end_in_gap(cone, sides, om, dm, lm, hm, feature_band)
         in_cap[mine] = _in_cap_plane(cone, om, dm, lm, hm, feature_band)
         grown[mine] = intersect(_grown_cone(cone, feature_band), om, dm, lm, hm).count
         # A depth, so the faces' noise as a height: 16 times it left 3% of the lines that hit
@@ -518,12 +520,16 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     return results
 
 
-def _end_in_gap(cone: Cone, sides: int, o, d, lo, hi) -> np.ndarray:
-    """Lines with a finite end inside the facet gap (inside the true cone, outside the inner).
+def _end_in_gap(cone: Cone, sides: int, o, d, lo, hi, band: float) -> np.ndarray:
+    """Lines with a finite end inside the facet gap (inside the true cone, outside the inner)
+    or within band (a length) of it.
 
     Such an end may lie on either side of the polygon. Mostly the two cones' hit counts differ
     then too, but not for an edge lying wholly in the gap (a short edge of a dense mesh near
-    the surface): neither cone is crossed, while the polygon between them may well be.
+    the surface): neither cone is crossed, while the polygon between them may well be. Nor for
+    an edge along the polygon's own edge (a wire copy of the mesh cone, 32-bit vertices apart):
+    a hair outside the true cone and past its rims, it crosses none of the cones, not even the
+    grown one, which holds it whole, while the raycast finds the faces it runs along.
     """
     found = np.zeros(len(o), dtype=bool)
     cos_n = math.cos(math.pi / sides)
@@ -534,8 +540,9 @@ def _end_in_gap(cone: Cone, sides: int, o, d, lo, hi) -> np.ndarray:
         h = rel @ cone.axis
         rho = np.linalg.norm(rel - np.outer(h, cone.axis), axis=1)
         radius = h * cone.slope
-        found |= (finite & (h >= cone.h_min) & (h <= cone.height)
-                  & (rho >= radius * cos_n * (1 - 1e-6)) & (rho <= radius * (1 + 1e-6)))
+        found |= (finite & (h >= cone.h_min - band) & (h <= cone.height + band)
+                  & (rho >= radius * cos_n * (1 - 1e-6) - band)
+                  & (rho <= radius * (1 + 1e-6) + band))
     return found
 
 

@@ -755,3 +755,44 @@ def test_a_wrong_hit_on_a_chord_a_few_noise_bands_deep_is_reported(mesh_cone):
     assert result.out_of_tolerance == 200
     result = compared(caster, 256, origins, d, line[1::2], points[1::2])
     assert result.unmatched_raycast == 200
+
+
+def test_a_wire_copy_of_a_mesh_frustum_verifies_against_it():
+    """Its faces deleted and its transform applied, a copy of a closed frustum's mesh is a wire
+    guide whose edges run along the polygon's own edges, 32-bit noise off them: a side edge a
+    hair outside the true cone with ends a hair past both rims crosses no cone, not even the
+    grown one, which holds it whole, while the raycast finds a face it runs along (one of ten
+    rotations failed so, on "0 analytic and 1 raycast hits unmatched"). Its ends lie within
+    the noise band of the gap: grazing. A line across the frustum beside it is still checked."""
+    import bmesh
+    from mathutils import Matrix
+
+    rng = np.random.default_rng(7)
+    for k in range(10):
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        bpy.ops.mesh.primitive_cone_add(vertices=32, radius1=1, radius2=0.4, depth=2,
+                                        end_fill_type="NGON",
+                                        rotation=tuple(rng.uniform(-3, 3, 3)))
+        cone = bpy.context.active_object
+        rng.uniform(0.4, 2.5, 3)  # (the draw of a scale, which these scenes leave at 1)
+        wire = cone.copy()
+        wire.data = cone.data.copy()
+        bpy.context.scene.collection.objects.link(wire)
+        wire.data.transform(wire.matrix_world)
+        wire.matrix_world = Matrix.Identity(4)
+        bm = bmesh.new()
+        bm.from_mesh(wire.data)
+        bmesh.ops.delete(bm, geom=list(bm.faces), context="FACES_ONLY")
+        bm.to_mesh(wire.data)
+        bm.free()
+        axis = np.array(cone.matrix_world)[:3, 2]
+        across = np.cross(axis, [0.6, 0.8, 0.0])
+        across /= np.linalg.norm(across)
+        mesh = bpy.data.meshes.new("Across")
+        mesh.from_pydata([tuple(3 * across), tuple(-3 * across)], [(0, 1)], [])
+        line = bpy.data.objects.new("Across", mesh)
+        bpy.context.scene.collection.objects.link(line)
+        bpy.context.view_layer.update()
+        results = raycast.verify([cone, wire, line], bpy.context.evaluated_depsgraph_get())
+        assert [r.ok for r in results] == [True, True], (k, [r.mismatches for r in results])
+        assert (results[1].lines, results[1].matched, results[1].grazing) == (1, 2, 0), k
