@@ -40,6 +40,10 @@ EMPTY_DISPLAY_TYPES = (
     ("CIRCLE", "Circle", ""),
 )
 DEFAULT_COLLECTION = "Cone Hits"
+# The object settings are kept by a library override: set on one (Mark as Cone, Use Marked
+# Cone), a property that is not overridable reads as set until the file is saved, and reads the
+# library's value again once it is reopened.
+_OVERRIDABLE = {"LIBRARY_OVERRIDABLE"}
 
 
 class ConeHitsObjectSettings(bpy.types.PropertyGroup):
@@ -49,9 +53,11 @@ class ConeHitsObjectSettings(bpy.types.PropertyGroup):
         name="Use Marked Cone",
         description="Treat this object as the cone given below, whatever its geometry",
         default=False,
+        override=_OVERRIDABLE,
     )
     apex: FloatVectorProperty(
-        name="Apex", description="Cone vertex in the object's local space", subtype="XYZ", size=3
+        name="Apex", description="Cone vertex in the object's local space", subtype="XYZ", size=3,
+        override=_OVERRIDABLE,
     )
     axis: FloatVectorProperty(
         name="Axis",
@@ -59,6 +65,7 @@ class ConeHitsObjectSettings(bpy.types.PropertyGroup):
         subtype="XYZ",
         size=3,
         default=(0.0, 0.0, -1.0),
+        override=_OVERRIDABLE,
     )
     angle: FloatProperty(
         name="Half-Angle",
@@ -67,6 +74,7 @@ class ConeHitsObjectSettings(bpy.types.PropertyGroup):
         default=math.radians(30.0),
         min=1e-6,
         max=math.pi / 2 - 1e-6,
+        override=_OVERRIDABLE,
     )
     h_min: FloatProperty(
         name="Start Height",
@@ -74,6 +82,7 @@ class ConeHitsObjectSettings(bpy.types.PropertyGroup):
         subtype="DISTANCE",
         default=0.0,
         min=0.0,
+        override=_OVERRIDABLE,
     )
     height: FloatProperty(
         name="Height",
@@ -81,9 +90,11 @@ class ConeHitsObjectSettings(bpy.types.PropertyGroup):
         subtype="DISTANCE",
         default=0.0,
         min=0.0,
+        override=_OVERRIDABLE,
     )
     capped: BoolProperty(
-        name="Closed", description="The base disks belong to the surface", default=True
+        name="Closed", description="The base disks belong to the surface", default=True,
+        override=_OVERRIDABLE,
     )
     spot_length: FloatProperty(
         name="Spot Length",
@@ -91,6 +102,7 @@ class ConeHitsObjectSettings(bpy.types.PropertyGroup):
         subtype="DISTANCE",
         default=0.0,
         min=0.0,
+        override=_OVERRIDABLE,
     )
 
 
@@ -137,7 +149,8 @@ _CLASSES = (ConeHitsObjectSettings, ConeHitsSceneSettings)
 def register():
     for cls in _CLASSES:
         bpy.utils.register_class(cls)
-    bpy.types.Object.cone_hits = PointerProperty(type=ConeHitsObjectSettings)
+    bpy.types.Object.cone_hits = PointerProperty(type=ConeHitsObjectSettings,
+                                                 override=_OVERRIDABLE)
     bpy.types.Scene.cone_hits = PointerProperty(type=ConeHitsSceneSettings)
 
 

@@ -637,6 +637,32 @@ def test_mark_as_cone_is_unavailable_for_a_library_linked_object(tmp_path):
     assert bpy.ops.object.cone_hits_mark.poll()
 
 
+def test_a_cone_marked_on_a_library_override_is_still_marked_after_saving_and_reopening(
+        tmp_path):
+    # Settings that are not overridable read as set on the override until the file is saved,
+    # and read the library's values again once it is reopened.
+    cone = scenes.add_cone("Library Cone")
+    collection = bpy.data.collections.new("Library")
+    scenes.move_to_collection(cone, collection)
+    library = str(tmp_path / "library.blend")
+    bpy.data.libraries.write(library, {collection})
+    scenes.reset()
+    with bpy.data.libraries.load(library, link=True) as (_source, target):
+        target.collections = ["Library"]
+    bpy.context.scene.collection.children.link(target.collections[0])
+    target.collections[0].override_hierarchy_create(bpy.context.scene, bpy.context.view_layer)
+    override = bpy.data.objects["Library Cone", None]
+    assert override.override_library is not None
+    scenes.select(override)
+    assert bpy.ops.object.cone_hits_mark() == {"FINISHED"}
+    override.cone_hits.angle = 0.3
+    path = str(tmp_path / "shot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    found = read_cone(bpy.data.objects["Library Cone", None])
+    assert found.source == "MARKED" and found.cone.angle == pytest.approx(0.3)
+
+
 def test_selected_objects_that_are_neither_cones_nor_lines_are_counted(capfd):
     # A curve or a text meant as lines was dropped without a word, beside good lines and alone.
     cone = scenes.add_cone()
