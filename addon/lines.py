@@ -123,7 +123,13 @@ def _edge_arrays(obj, depsgraph, evaluated):
         # Writes the edit-mode mesh back to obj.data so that foreach_get sees it (no per-edge
         # Python loop through bmesh); the object stays in edit mode.
         obj.update_from_editmode()
-        return _arrays(obj.data, selected_only=True)
+        co, edges, index = _arrays(obj.data, selected_only=True)
+        key = obj.active_shape_key
+        if key is not None and key != obj.data.shape_keys.reference_key:
+            # Edit mode shows and edits the active shape key; written back, the mesh's own
+            # vertices keep the reference key's positions, away from the edges on screen.
+            co = _key_positions(key)
+        return co, edges, index
     if evaluated and depsgraph is not None:
         evaluated_obj = obj.evaluated_get(depsgraph)
         try:
@@ -131,6 +137,13 @@ def _edge_arrays(obj, depsgraph, evaluated):
         finally:
             evaluated_obj.to_mesh_clear()
     return _arrays(obj.data, selected_only=False)
+
+
+def _key_positions(key):
+    """A shape key's vertex positions (n, 3) as float64."""
+    co = np.empty(len(key.data) * 3, dtype=np.float32)
+    key.data.foreach_get("co", co)
+    return co.reshape(-1, 3).astype(np.float64)
 
 
 def vertices_and_edges(mesh):

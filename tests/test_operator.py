@@ -165,6 +165,25 @@ def test_edit_mode_uses_selected_edges_and_keeps_cones_in_edit_mode_as_cones():
     bpy.ops.object.mode_set(mode="OBJECT")
 
 
+def test_edit_mode_takes_the_edges_where_the_active_shape_key_shows_them():
+    # Edit mode shows and edits the active shape key; the mesh's own vertices keep the
+    # reference key's positions (z = 0 here), where no edge is drawn.
+    cone = scenes.add_cone()
+    rails = scenes.add_edges("Rails", [(-3, 0, 0)], [(3, 0, 0)])
+    rails.shape_key_add(name="Basis")
+    raised = rails.shape_key_add(name="Raised")
+    for point in raised.data:
+        point.co.z = 0.5
+    rails.active_shape_key_index = 1
+    scenes.edit_mode(cone, rails, select_edges={cone: [], rails: [0]})
+    bpy.ops.transform.translate(value=(0, 0.2, 0))  # in the edit mesh only, not yet written
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    bpy.ops.object.mode_set(mode="OBJECT")
+    # On the side of Blender's default cone at z = 0.5 (radius 0.25), at y = 0.2: x = +-0.15.
+    assert sorted(tuple(m.location) for m in scenes.markers()) == [
+        pytest.approx((-0.15, 0.2, 0.5), abs=1e-6), pytest.approx((0.15, 0.2, 0.5), abs=1e-6)]
+
+
 def test_edit_mode_also_takes_selected_objects_that_are_not_in_edit_mode():
     # An empty selected beside the edited mesh is a line, as in object mode (README).
     cone = scenes.add_cone()
