@@ -165,6 +165,25 @@ def test_edit_mode_uses_selected_edges_and_keeps_cones_in_edit_mode_as_cones():
     bpy.ops.object.mode_set(mode="OBJECT")
 
 
+def test_edit_mode_takes_the_edges_where_the_active_shape_key_shows_them():
+    # Edit mode shows and edits the active shape key; the mesh's own vertices keep the
+    # reference key's positions (z = 0 here), where no edge is drawn.
+    cone = scenes.add_cone()
+    rails = scenes.add_edges("Rails", [(-3, 0, 0)], [(3, 0, 0)])
+    rails.shape_key_add(name="Basis")
+    raised = rails.shape_key_add(name="Raised")
+    for point in raised.data:
+        point.co.z = 0.5
+    rails.active_shape_key_index = 1
+    scenes.edit_mode(cone, rails, select_edges={cone: [], rails: [0]})
+    bpy.ops.transform.translate(value=(0, 0.2, 0))  # in the edit mesh only, not yet written
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    bpy.ops.object.mode_set(mode="OBJECT")
+    # On the side of Blender's default cone at z = 0.5 (radius 0.25), at y = 0.2: x = +-0.15.
+    assert sorted(tuple(m.location) for m in scenes.markers()) == [
+        pytest.approx((-0.15, 0.2, 0.5), abs=1e-6), pytest.approx((0.15, 0.2, 0.5), abs=1e-6)]
+
+
 def test_edit_mode_also_takes_selected_objects_that_are_not_in_edit_mode():
     # An empty selected beside the edited mesh is a line, as in object mode (README).
     cone = scenes.add_cone()
@@ -635,6 +654,32 @@ def test_mark_as_cone_is_unavailable_for_a_library_linked_object(tmp_path):
     local = scenes.add_cone()
     scenes.select(local)
     assert bpy.ops.object.cone_hits_mark.poll()
+
+
+def test_a_cone_marked_on_a_library_override_is_still_marked_after_saving_and_reopening(
+        tmp_path):
+    # Settings that are not overridable read as set on the override until the file is saved,
+    # and read the library's values again once it is reopened.
+    cone = scenes.add_cone("Library Cone")
+    collection = bpy.data.collections.new("Library")
+    scenes.move_to_collection(cone, collection)
+    library = str(tmp_path / "library.blend")
+    bpy.data.libraries.write(library, {collection})
+    scenes.reset()
+    with bpy.data.libraries.load(library, link=True) as (_source, target):
+        target.collections = ["Library"]
+    bpy.context.scene.collection.children.link(target.collections[0])
+    target.collections[0].override_hierarchy_create(bpy.context.scene, bpy.context.view_layer)
+    override = bpy.data.objects["Library Cone", None]
+    assert override.override_library is not None
+    scenes.select(override)
+    assert bpy.ops.object.cone_hits_mark() == {"FINISHED"}
+    override.cone_hits.angle = 0.3
+    path = str(tmp_path / "shot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    found = read_cone(bpy.data.objects["Library Cone", None])
+    assert found.source == "MARKED" and found.cone.angle == pytest.approx(0.3)
 
 
 def test_selected_objects_that_are_neither_cones_nor_lines_are_counted(capfd):
