@@ -34,6 +34,14 @@ def _plural(n, word):
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
+def _ratio_text(ratio):
+    """A deviation / tolerance ratio to two places, rounded away from 1: a mesh cone's hits
+    mid-facet come within a hair of their tolerance (its facet gap), and 0.9993 read as "1.00",
+    at the limit, when it is within it; a failing 1.001 must not read "1.00" either."""
+    hundredths = math.floor(ratio * 100 + 1e-9) if ratio <= 1 else math.ceil(ratio * 100 - 1e-9)
+    return f"{hundredths / 100:.2f}"
+
+
 # How many of the selected meshes the no-cone error says why they are not cones.
 _NOT_CONES_SHOWN = 3
 
@@ -274,7 +282,7 @@ class OBJECT_OT_cone_hits_verify(bpy.types.Operator):
         grazing = sum(r.grazing for r in results)
         worst = max(r.worst_ratio for r in results)
         text = (f"{matched} hits match the raycast on {_plural(len(results), 'pair')} "
-                f"(worst deviation {worst:.2f} of tolerance, {grazing} grazing)")
+                f"(worst deviation {_ratio_text(worst)} of tolerance, {grazing} grazing)")
         if failed:
             names = ", ".join(f"{r.cone} x {r.source}" for r in failed)
             self.report({"WARNING"}, f"Raycast disagrees on {names}; {text}")

@@ -511,12 +511,27 @@ def test_operator_is_in_the_object_and_edge_menus_and_registered_for_search():
 
 
 def test_verify_reports_agreement_with_the_raycast(capfd):
-    cone = scenes.add_cone(vertices=64, rotation=(0.3, 0.1, 0))
+    cone = scenes.add_cone(vertices=32, rotation=(0.3, 0.1, 0))
     edges = lines_through(cone, n=80, seed=8)
     scenes.select(cone, edges)
     assert bpy.ops.object.cone_hits_verify() == {"FINISHED"}
     out = capfd.readouterr().out
     assert "Info: Raycast agrees: " in out and " hits match the raycast on 1 pair " in out
+    # Hits mid-facet lie a hair within their tolerance (the facet gap): below 1, not "1.00".
+    from addon import raycast
+
+    worst = max(r.worst_ratio for r in raycast.verify(bpy.context))
+    assert 0.995 < worst < 1
+    assert "(worst deviation 0.99 of tolerance, " in out
+
+
+@pytest.mark.parametrize(("ratio", "text"), [(0.9993, "0.99"), (0.5, "0.50"), (1.0, "1.00"),
+                                             (1.001, "1.01"), (1.2, "1.20"), (0.0, "0.00"),
+                                             (0.29, "0.29")])
+def test_verify_rounds_its_ratio_away_from_the_limit(ratio, text):
+    from addon.operators import _ratio_text
+
+    assert _ratio_text(ratio) == text
 
 
 def test_verify_without_a_cone_is_an_error():
