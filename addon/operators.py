@@ -241,7 +241,10 @@ of a mesh cone, a spot's or a cone empty's cone) and turn the override on, to ed
             found = read_cone(obj, context.evaluated_depsgraph_get())
         except NotACone as exc:
             settings.is_cone = was_marked
-            self.report({"ERROR"}, f"{obj.name} is not a cone ({exc})")
+            # Marked, the object is a cone everywhere else (the panel says so): what failed is
+            # only reading one from its geometry.
+            self.report({"ERROR"}, f"{obj.name} is not a cone ({exc})" if not was_marked else
+                        f"{obj.name} holds no cone to mark from ({exc}); its marked cone is kept")
             return {"CANCELLED"}
         cone = found.cone
         settings.apex = cone.vertex

@@ -604,6 +604,21 @@ def test_a_cone_with_cone_settings_is_still_a_cone_and_never_taken_for_a_marker(
     assert tagged(collection) == [] and [o.name for o in collection.objects] == ["Cone"]
 
 
+def test_mark_as_cone_on_a_marked_non_cone_says_its_mark_is_kept():
+    """Marked, an object is a cone wherever the add-on looks (the panel says "marked cone"):
+    Mark as Cone from Fit failing on its geometry must not say it is no cone."""
+    plain = scenes.add_edges("Guide", [(0, 0, 0)], [(1, 0, 0)])
+    scenes.select(plain)
+    with pytest.raises(RuntimeError, match=r"^Error: Guide is not a cone \("):
+        bpy.ops.object.cone_hits_mark()
+    plain.cone_hits.is_cone = True
+    plain.cone_hits.angle = 0.5
+    with pytest.raises(RuntimeError, match=r"^Error: Guide holds no cone to mark from \(.*\); "
+                                           r"its marked cone is kept"):
+        bpy.ops.object.cone_hits_mark()
+    assert plain.cone_hits.is_cone and plain.cone_hits.angle == pytest.approx(0.5)
+
+
 def test_edit_mode_runs_leave_edit_mode_on_and_no_data_behind():
     # In edit mode the operators add and delete one throwaway data-block so that Blender's
     # edit-mode undo step also restores the markers (the UI test undoes it for real).
