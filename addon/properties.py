@@ -149,8 +149,12 @@ _CLASSES = (ConeHitsObjectSettings, ConeHitsSceneSettings)
 def register():
     for cls in _CLASSES:
         bpy.utils.register_class(cls)
-    bpy.types.Object.cone_hits = PointerProperty(type=ConeHitsObjectSettings,
-                                                 override=_OVERRIDABLE)
+    # Blender 5.0 cannot apply an override of an add-on's property group: reopening the file
+    # reports "RNA_property_pointer_set: expected ID type" and keeps the library's values, as
+    # it does without the flag, which at least spares that error on every load.
+    bpy.types.Object.cone_hits = PointerProperty(
+        type=ConeHitsObjectSettings,
+        override=_OVERRIDABLE if bpy.app.version < (5, 0, 0) else set())
     bpy.types.Scene.cone_hits = PointerProperty(type=ConeHitsSceneSettings)
 
 

@@ -686,6 +686,8 @@ def test_mark_as_cone_is_unavailable_for_a_library_linked_object(tmp_path):
     assert bpy.ops.object.cone_hits_mark.poll()
 
 
+@pytest.mark.skipif(bpy.app.version >= (5, 0, 0), reason="Blender 5.0 cannot apply an "
+                    "override of an add-on's property group (README)")
 def test_a_cone_marked_on_a_library_override_is_still_marked_after_saving_and_reopening(
         tmp_path):
     # Settings that are not overridable read as set on the override until the file is saved,
