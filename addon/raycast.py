@@ -200,8 +200,7 @@ class Caster:
         o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
         d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
         n = len(o)
-        lo = np.broadcast_to(np.asarray(t_min, dtype=np.float64), (n,))
-        hi = np.broadcast_to(np.asarray(t_max, dtype=np.float64), (n,))
+        lo, hi = _per_line(t_min, t_max, n)
         with np.errstate(all="ignore"):
             length = np.linalg.norm(d, axis=1)
             w = o - self.centre
@@ -253,6 +252,12 @@ class Caster:
         return RayHits(line, np.array(ts, dtype=np.float64),
                        np.array(normals, dtype=np.float64).reshape(-1, 3), count, start,
                        ULP * self.size)
+
+
+def _per_line(t_min, t_max, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The range ends, scalars or (n,), as (n,) float64 arrays (views of a scalar)."""
+    return (np.broadcast_to(np.asarray(t_min, dtype=np.float64), (n,)),
+            np.broadcast_to(np.asarray(t_max, dtype=np.float64), (n,)))
 
 
 def face_noise(vertices, triangles) -> np.ndarray:
@@ -389,8 +394,7 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
     d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
     n = len(o)
-    lo = np.broadcast_to(np.asarray(t_min, dtype=np.float64), (n,))
-    hi = np.broadcast_to(np.asarray(t_max, dtype=np.float64), (n,))
+    lo, hi = _per_line(t_min, t_max, n)
     linear = np.eye(3) if matrix is None else np.asarray(matrix, dtype=np.float64)[:3, :3]
     a_line = np.asarray(analytic_line, dtype=np.int64).reshape(-1)
     a_pts = np.asarray(analytic_points, dtype=np.float64).reshape(-1, 3)
@@ -652,8 +656,7 @@ def proxy_heights(cone: Cone, origins, directions, t_min, t_max) -> np.ndarray:
     with none of them finite (an invalid one, which is not cast).
     """
     n = len(origins)
-    t_lo = np.broadcast_to(np.asarray(t_min, dtype=np.float64), (n,))
-    t_hi = np.broadcast_to(np.asarray(t_max, dtype=np.float64), (n,))
+    t_lo, t_hi = _per_line(t_min, t_max, n)
     hits = intersect(cone, origins, directions, t_lo, t_hi)
     rel = origins - cone.vertex
     with np.errstate(all="ignore"):
@@ -680,8 +683,7 @@ def cast_proxy(cone: Cone, sides: int, origins, directions, t_min=-math.inf,
     o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
     d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
     n = len(o)
-    lo = np.broadcast_to(np.asarray(t_min, dtype=np.float64), (n,))
-    hi = np.broadcast_to(np.asarray(t_max, dtype=np.float64), (n,))
+    lo, hi = _per_line(t_min, t_max, n)
     if math.isfinite(cone.height):
         return Caster.from_polygons(*proxy_polygons(cone, sides)).cast(o, d, lo, hi)
     need = proxy_heights(cone, o, d, lo, hi)
