@@ -1121,7 +1121,7 @@ def _blender_message(exc: RuntimeError) -> str:
 def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     import numpy as np
 
-    from .cones import split_selection
+    from .cones import DRAWN_TYPES, not_lines, split_selection
     from .lines import read_lines
     from .raycast import verify_pairs
     from .solve import solve
@@ -1140,6 +1140,8 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     batches, skipped = read_lines(others, depsgraph, edge_mode=options["edge_mode"],
                                   empty_mode=options["empty_mode"],
                                   empty_axis=options["empty_axis"])
+    skipped = collections.Counter(skipped) + not_lines(
+        obj for obj in others if obj.type in DRAWN_TYPES)
     try:
         expected, unreadable = _expectations(scene), None
     except CheckError as exc:

@@ -11,6 +11,7 @@ means "a cone that cannot be used" (flat spot, singular transform), to be report
 """
 
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -163,6 +164,19 @@ def _marked_cone(settings):
 # Blender's UI names for the object types whose RNA name reads otherwise.
 _TYPE_NAMES = {"FONT": "text", "META": "metaball", "GPENCIL": "grease pencil",
                "GREASEPENCIL": "grease pencil"}
+
+
+# Objects drawn as lines that are no line source (only mesh edges and empties are): the checker
+# names these, where a scene's beam drawn as a curve would otherwise go unchecked unsaid, but not
+# the cameras and lights every scene has, which nobody means as lines.
+DRAWN_TYPES = {"CURVE", "SURFACE", "FONT", "CURVES", "GPENCIL", "GREASEPENCIL"}
+
+
+def not_lines(objects) -> Counter:
+    """Skip counts of the objects that read_lines() takes no lines from (neither meshes nor
+    empties), by type: a curve or a text meant as lines is said to be dropped."""
+    return Counter(f"{type_name(obj)} objects (not meshes or empties)" for obj in objects
+                   if obj.type not in {"MESH", "EMPTY"})
 
 
 def type_name(obj):

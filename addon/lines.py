@@ -90,7 +90,22 @@ def placed_by(depsgraph, instancers) -> Counter:
     read as a cone or a line."""
     return Counter(instance.parent.original.name_full
                    for instance in depsgraph.object_instances
-                   if instance.is_instance and instance.parent.original.name_full in instancers)
+                   if instance.is_instance and instance.parent.original.name_full in instancers
+                   and not _own_geometry(instance))
+
+
+# persistent_id[1] of a dupli made at the top level of its object's duplis (Blender fills the
+# ids of the levels above with INT_MAX).
+_TOP_LEVEL = 2**31 - 1
+
+
+def _own_geometry(instance) -> bool:
+    """Whether a depsgraph "instance" is its object's own evaluated geometry of another type: a
+    text's or a bevelled curve's mesh, the points a node tree outputs beside its mesh. The
+    depsgraph lists those as instances of the object itself, at the top level; the object
+    places nothing (a node tree's instances of geometry are one level down)."""
+    return (instance.object.original == instance.parent.original
+            and instance.persistent_id[1] == _TOP_LEVEL)
 
 
 def is_collection_instance(obj) -> bool:

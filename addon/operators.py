@@ -16,7 +16,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from . import markers
-from .cones import NotACone, read_cone, selection_sources, split_selection, type_name
+from .cones import NotACone, not_lines, read_cone, selection_sources, split_selection
 from .lines import INSTANCES_SKIPPED, is_collection_instance, placed_by, read_lines
 from .properties import DEFAULT_COLLECTION, EMPTY_DISPLAY_TYPES, SharedOptions
 from .solve import merge, solve
@@ -86,13 +86,6 @@ def _instanced(objects, depsgraph):
     return Counter({INSTANCED_SKIPPED: count}) if count else Counter()
 
 
-def _not_lines(others):
-    """Skip counts of the other objects that read_lines() takes no lines from (neither meshes
-    nor empties): a curve or a text meant as lines was dropped without a word."""
-    return Counter(f"{type_name(obj)} objects (not meshes or empties)" for obj in others
-                   if obj.type not in {"MESH", "EMPTY"})
-
-
 def _record_global_undo(context):
     """In edit mode, make the undo step of the running operator restore objects too.
 
@@ -152,7 +145,7 @@ class OBJECT_OT_cone_intersect(SharedOptions, bpy.types.Operator):
             others, depsgraph, edge_mode=self.edge_mode, empty_mode=self.empty_mode,
             empty_axis=self.empty_axis, evaluated=self.evaluated,
         )
-        skipped = Counter(skipped) + _not_lines(others) + _instanced(others, depsgraph)
+        skipped = Counter(skipped) + not_lines(others) + _instanced(others, depsgraph)
         if not batches:
             # In edit mode only the selected edges of the edited meshes are lines.
             hint = ("select edges of the meshes in Edit Mode" if context.mode == "EDIT_MESH"

@@ -1306,6 +1306,26 @@ def test_a_collection_instance_outside_the_collection_checked_is_still_noted(cli
         "expanded))" in result.stdout, result.stdout + result.stderr
 
 
+def test_curves_and_texts_are_said_to_be_no_lines_and_place_no_instances(cli, tricky, tmp_path):
+    """A beam drawn as a curve is no line source: the row says it was left out, rather than
+    passing on fewer lines unsaid (a camera, which nobody means as a line, goes unmentioned).
+    The meshes of a bevelled curve and a text, and points a node tree outputs beside its mesh,
+    are listed by the depsgraph as instances of their own object: they were noted as
+    instanced objects left unchecked."""
+    result = cli.run(tricky / "drawn.blend", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    good = cli.run(tricky / "two_scenes.blend", "--json", tmp_path / "good.json")
+    assert good.returncode == 0, good.stdout + good.stderr
+    good_row = _report(tmp_path / "good.json")["files"][0]
+    # Dots' 4 edges miss; its points, the curve's and the text's meshes are no instances.
+    assert (row["cones"], row["lines"], row["hits"]) == (
+        good_row["cones"], good_row["lines"] + 4, good_row["hits"])
+    assert ("pass (skipped 1 curve objects (not meshes or empties); skipped 1 text objects "
+            "(not meshes or empties))") in result.stdout
+    assert "camera" not in result.stdout
+
+
 def test_a_file_with_several_scenes_names_the_one_checked(cli, tricky):
     result = cli.run(tricky / "two_scenes.blend")
     assert result.returncode == 0, result.stdout + result.stderr

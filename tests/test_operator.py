@@ -732,6 +732,22 @@ def test_selected_objects_that_are_neither_cones_nor_lines_are_counted(capfd):
         r"empties\)$")
 
 
+def test_points_a_node_tree_outputs_beside_its_mesh_are_no_skipped_instances(capfd):
+    # The depsgraph lists them as an instance of the mesh's own object: "skipped 4 instanced
+    # objects" was said of a mesh whose edges were all read.
+    from tests.hostile.make_tricky_files import points_beside_mesh
+
+    cone = scenes.add_cone()
+    rail = scenes.add_edges("Rail", [(-3, 0, 0)], [(3, 0, 0)])
+    points_beside_mesh(rail)
+    bpy.context.view_layer.update()
+    scenes.select(cone, rail)
+    capfd.readouterr()
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "Info: 2 hits from 1 line on 1 cone" in out and "skipped" not in out, out
+
+
 def test_no_line_in_edit_mode_says_to_select_edges():
     # In edit mode only the selected edges are lines: "select meshes with edges" for a mesh
     # full of edges, none selected, said nothing useful.

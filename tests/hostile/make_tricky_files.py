@@ -26,6 +26,10 @@ Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"C
   "Nodes", a plane whose Geometry Nodes put "NodeCone" on each of its 4 vertices as an
   instance; "Verts", a plane instancing its child "VertCone" (a cone empty far from every line,
   checked itself) at its 4 vertices. Expected as good.blend, with "VertCone": 0.
+- drawn.blend: plus a poly curve "Laser" from (-3, 0, 0) to (3, 0, 0), which would cross the
+  cone twice, bevelled, a text "Label" and a camera "Camera": no line sources (the first two
+  are noted); and "Dots", a plane at x = 100 (4 edges that miss) whose Geometry Nodes output
+  its mesh and a point per vertex. Expected as good.blend.
 - two_scenes.blend: good.blend's scene "Layout", active, and an empty scene "Edit".
 - name_clash.blend: a local "Cone" at (5, 0, 0) and a linked "Cone" (64 sides, radius 2,
   depth 3, at the origin) from lib/asset_lib.blend, and "Beam", one edge along x at z = 0
@@ -115,9 +119,9 @@ def _unlinked_cone(name):
     return cone
 
 
-def _instancing_nodes(obj, instanced):
-    """A Geometry Nodes modifier on obj putting instanced (as an instance) on each vertex."""
-    tree = bpy.data.node_groups.new("Instancing", "GeometryNodeTree")
+def _node_tree(obj, name):
+    """A Geometry Nodes modifier on obj: (its tree, the group input node, the group output)."""
+    tree = bpy.data.node_groups.new(name, "GeometryNodeTree")
     if hasattr(tree, "interface"):  # 4.0 on
         for in_out in ("INPUT", "OUTPUT"):
             tree.interface.new_socket("Geometry", in_out=in_out,
@@ -125,8 +129,13 @@ def _instancing_nodes(obj, instanced):
     else:
         tree.inputs.new("NodeSocketGeometry", "Geometry")
         tree.outputs.new("NodeSocketGeometry", "Geometry")
-    group_in = tree.nodes.new("NodeGroupInput")
-    group_out = tree.nodes.new("NodeGroupOutput")
+    obj.modifiers.new(name, "NODES").node_group = tree
+    return tree, tree.nodes.new("NodeGroupInput"), tree.nodes.new("NodeGroupOutput")
+
+
+def _instancing_nodes(obj, instanced):
+    """A Geometry Nodes modifier on obj putting instanced (as an instance) on each vertex."""
+    tree, group_in, group_out = _node_tree(obj, "Instancing")
     info = tree.nodes.new("GeometryNodeObjectInfo")
     info.inputs["Object"].default_value = instanced
     info.inputs["As Instance"].default_value = True
@@ -134,7 +143,18 @@ def _instancing_nodes(obj, instanced):
     tree.links.new(group_in.outputs[0], on_points.inputs["Points"])
     tree.links.new(info.outputs["Geometry"], on_points.inputs["Instance"])
     tree.links.new(on_points.outputs[0], group_out.inputs[0])
-    obj.modifiers.new("Instancing", "NODES").node_group = tree
+
+
+def points_beside_mesh(obj):
+    """A Geometry Nodes modifier on obj that outputs its mesh and a point at each vertex: the
+    depsgraph lists the points as an instance of obj itself, which places no object."""
+    tree, group_in, group_out = _node_tree(obj, "Dots")
+    points = tree.nodes.new("GeometryNodeMeshToPoints")
+    join = tree.nodes.new("GeometryNodeJoinGeometry")
+    tree.links.new(group_in.outputs[0], points.inputs["Mesh"])
+    for source in (group_in.outputs[0], points.outputs[0]):
+        tree.links.new(source, join.inputs[0])
+    tree.links.new(join.outputs[0], group_out.inputs[0])
 
 
 def instancers(out):
@@ -149,6 +169,22 @@ def instancers(out):
     child.parent, verts.instance_type = verts, "VERTS"
     bpy.context.view_layer.update()
     scenes.save(os.path.join(out, "instancers.blend"), {**EXPECTED, "VertCone": 0})
+
+
+def drawn(out):
+    scene = scene_with_cones()
+    curve = bpy.data.curves.new("Laser", "CURVE")
+    curve.bevel_depth = 0.01  # a mesh of its own, which the depsgraph lists as an instance
+    spline = curve.splines.new("POLY")
+    spline.points.add(1)
+    spline.points[0].co = (-3.0, 0.0, 0.0, 1.0)
+    spline.points[1].co = (3.0, 0.0, 0.0, 1.0)
+    for name, data in (("Laser", curve), ("Label", bpy.data.curves.new("Label", "FONT")),
+                       ("Camera", bpy.data.cameras.new("Camera"))):
+        scene.collection.objects.link(bpy.data.objects.new(name, data))
+    points_beside_mesh(_plane("Dots", 100))
+    bpy.context.view_layer.update()
+    scenes.save(os.path.join(out, "drawn.blend"), EXPECTED)
 
 
 def two_scenes(out):
@@ -258,8 +294,8 @@ def unseen_cones(out):
 
 def main(out):
     os.makedirs(out, exist_ok=True)
-    for build in (disabled, depended_on, instanced, instancers, two_scenes, name_clash, linked_set,
-                  missing_library, object_gone, nested, unseen_cones):
+    for build in (disabled, depended_on, instanced, instancers, drawn, two_scenes, name_clash,
+                  linked_set, missing_library, object_gone, nested, unseen_cones):
         build(out)
 
 
