@@ -850,9 +850,16 @@ def _finish(cone: Cone, g: _Rows):
     dz, z0 = g.dz, g.z0
     e_p, err0, err1, err2, err_disc = g.e_p, g.err0, g.err1, g.err2, g.err_disc
     m0, m1, m2, s0, length = g.m0, g.m1, g.m2, g.s0, g.length
-    # An error in the length of a coordinate (used for heights): the point, the heights' own ulps.
-    h_scale = cone.h_min + (cone.height if math.isfinite(cone.height) else 0.0)
-    err_len = _SAFETY * (e_p + 4.0 * _EPS * (np.abs(z0) + h_scale))
+    # The error of a height compared with a level: the point's, and the ulps of the height
+    # there, which are the level's own (not the tallest level's: a decision at the apex or the
+    # small cap of a cone 1e4 tall was made to ulps of 1e4, and a needle's tip lost its width).
+    def err_len(level):
+        return _SAFETY * (e_p + 4.0 * _EPS * (np.abs(z0) + level))
+
+    has_top = math.isfinite(cone.height)
+    err_v = err_len(0.0)
+    err_bottom = err_len(cone.h_min)
+    err_top = err_len(cone.height) if has_top else err_bottom
 
     zero2 = np.abs(c2) <= err2
     zero1 = np.abs(c1) <= err1
@@ -910,8 +917,8 @@ def _finish(cone: Cone, g: _Rows):
     def height_ok(tau, e_tau):
         """Whether h(tau) is in [h_min, height], within the error of h and of tau itself."""
         h = z0 + tau * dz
-        tol = err_len + _SAFETY * np.abs(tau) * e_d + np.abs(dz) * e_tau
-        return (h >= cone.h_min - tol) & (h <= cone.height + tol)
+        tol = _SAFETY * np.abs(tau) * e_d + np.abs(dz) * e_tau
+        return (h >= cone.h_min - (err_bottom + tol)) & (h <= cone.height + (err_top + tol))
 
     # In range of the line's own t, with the root's error; t-range converted to tau (a length).
     tau_lo = g.t_lo * length - s0
@@ -922,7 +929,7 @@ def _finish(cone: Cone, g: _Rows):
 
     # The generator's vertex root and its half-line on the upper nappe (case 6).
     tau_v = -z0 / dz
-    e_v = err_len / np.abs(dz)
+    e_v = err_v / np.abs(dz)
     up = dz > 0.0
     # A double root at the vertex (the line passes through it: F = -rho^2 there is within its
     # error, and rho within the point's own, of 0) is better placed by the vertex's parameter
@@ -931,7 +938,7 @@ def _finish(cone: Cone, g: _Rows):
     at_vertex = double & (e_v < e_dbl)
     if at_vertex.any():
         f_v = f_at(tau_v)
-        off = err_len + _SAFETY * np.abs(tau_v) * e_d  # (err_f is first order: 0 at the vertex)
+        off = err_v + _SAFETY * np.abs(tau_v) * e_d  # (err_f is first order: 0 at the vertex)
         at_vertex &= np.abs(f_v) <= err_f(tau_v) + off * off
         r_dbl = np.where(at_vertex, tau_v, r_dbl)
         e_dbl = np.where(at_vertex, e_v, e_dbl)
@@ -940,29 +947,29 @@ def _finish(cone: Cone, g: _Rows):
     # a cap plane. "Perpendicular" is judged over the widest cap: the line is in a plane when its
     # height changes by less than the height tolerance across that disk.
     inf = np.inf
-    has_top = math.isfinite(cone.height)
     has_bottom = cone.h_min > 0.0
     n = len(z0)
     if has_top or has_bottom:
         cap_h = cone.height if has_top else cone.h_min
         diameter = 2.0 * k * cap_h
         rise = np.abs(dz) * diameter
-        perp = rise <= err_len + _SAFETY * e_d * diameter
+        perp = rise <= err_len(cap_h) + _SAFETY * e_d * diameter
         # ... but only near a cap plane, or level within the direction's own error: elsewhere
         # the crossings (h - z0) / dz below are well defined (a steep line 1e20 away, whose
         # height error dwarfs the disk, was taken for a level one and missed the cone).
         near_cap = np.abs(dz) <= _SAFETY * e_d
-        for level, present in ((cone.height, has_top), (cone.h_min, has_bottom)):
+        for level, err, present in ((cone.height, err_top, has_top),
+                                    (cone.h_min, err_bottom, has_bottom)):
             if present:
-                near_cap |= np.abs(z0 - level) <= err_len + rise
+                near_cap |= np.abs(z0 - level) <= err + rise
         perp &= near_cap
-        inside = (z0 >= cone.h_min - err_len) & (z0 <= cone.height + err_len)
-        cap_plane = perp & (((np.abs(z0 - cone.height) <= err_len) if has_top else False)
-                            | ((np.abs(z0 - cone.h_min) <= err_len) if has_bottom else False))
+        inside = (z0 >= cone.h_min - err_bottom) & (z0 <= cone.height + err_top)
+        cap_plane = perp & (((np.abs(z0 - cone.height) <= err_top) if has_top else False)
+                            | ((np.abs(z0 - cone.h_min) <= err_bottom) if has_bottom else False))
         sa = (cone.h_min - z0) / dz if has_bottom else np.where(up, -inf, inf)
         sb = (cone.height - z0) / dz if has_top else np.where(up, inf, -inf)
-        e_sa = (err_len + _SAFETY * np.abs(sa) * e_d) / np.abs(dz) if has_bottom else 0.0
-        e_sb = (err_len + _SAFETY * np.abs(sb) * e_d) / np.abs(dz) if has_top else 0.0
+        e_sa = (err_bottom + _SAFETY * np.abs(sa) * e_d) / np.abs(dz) if has_bottom else 0.0
+        e_sb = (err_top + _SAFETY * np.abs(sb) * e_d) / np.abs(dz) if has_top else 0.0
         s_lo = np.where(perp, np.where(inside, -inf, inf), np.where(up, sa, sb))
         s_hi = np.where(perp, np.where(inside, inf, -inf), np.where(up, sb, sa))
         es_lo = np.where(perp, 0.0, np.where(up, e_sa, e_sb))
@@ -1014,7 +1021,7 @@ def _finish(cone: Cone, g: _Rows):
             # On the upper nappe within the height's error: that of -c1/c2, or, near the vertex,
             # that of the vertex's own parameter when it is smaller (a double root known only
             # to far more, a line hugging the side near the apex, is no touch on the mirror).
-            touch = z0 + r_dbl * dz >= -(err_len + _SAFETY * np.abs(r_dbl) * e_d
+            touch = z0 + r_dbl * dz >= -(err_v + _SAFETY * np.abs(r_dbl) * e_d
                                          + np.abs(dz) * np.fmin(e_dbl, e_v))
             cases = [(generator, tau_v + half_lo, tau_v + half_hi, e_v),
                      (linear & lin_up, np.where(c1 > 0.0, r_lin, -inf),
@@ -1051,7 +1058,7 @@ def _finish(cone: Cone, g: _Rows):
         if special.any():
             # The touch is in both ends' error intervals: the middle of their overlap leans to
             # the better known end (a tangent's touch rather than the crossing of a cap plane
-            # by a nearly level line, which is known to err_len / |dz| only), and it is in the
+            # by a nearly level line, known to a height's error / |dz| only), and it is in the
             # range if that overlap meets the range (so a segment stopping well short of such a
             # touch does not take it for its end).
             low = np.maximum(j_lo - e_lo, j_hi - e_hi)

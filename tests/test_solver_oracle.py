@@ -289,3 +289,42 @@ def test_a_cap_crossing_exactly_on_a_range_end_is_a_hit_for_the_oracle_too(lean)
     hits = solver._intersect(cone, np.array(origin), np.array(direction), 0.0, 0.5, lean=lean)
     assert (hits.kind[0], hits.count[0]) == (Kind.CROSSING, 2)
     assert hits.t[0] == pytest.approx([float(t) for t in ts], rel=1e-9, abs=1e-12)
+
+
+def _tall_and_infinite(height, capped, p, d):
+    """The oracle's answer for the infinite needle frustum (k = 1e-5, small cap at h = 1, radius
+    1e-5), which must be decidable, and both tiers' answers for the same frustum cut at
+    `height`: every point of these lines near the cone is at h ~ 1, far below that base."""
+    infinite = Cone((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), math.atan(1e-5), math.inf, 1.0, capped)
+    kind, ts, near, _ = oracle.solve(infinite.vertex, infinite.axis, infinite.angle,
+                                     infinite.height, infinite.h_min, capped, p, d,
+                                     -math.inf, math.inf)
+    assert not near
+    tall = Cone(infinite.vertex, infinite.axis, infinite.angle, height, 1.0, capped)
+    return kind, [float(t) for t in ts], [
+        solver._intersect(tall, np.array(p), np.array(d), -math.inf, math.inf, lean=lean)
+        for lean in (True, False)]
+
+
+@pytest.mark.parametrize("height", [1e5, 1e7])
+def test_a_short_chord_at_the_small_cap_of_a_tall_frustum_is_no_touch(height):
+    # The line enters through the small cap 2e-9 inside its rim and leaves through the side
+    # 2e-9 later. Heights were compared to within ulps of the tallest level, the base's: from a
+    # height of 1e5 the chord at h = 1 fell within that and came back as a touch.
+    kind, ts, results = _tall_and_infinite(height, True, (1e-5 - 2e-9 - 0.5, 0.0, 0.5),
+                                           (1.0, 0.0, 1.0))
+    assert (kind, len(ts)) == (Kind.CROSSING, 2)
+    for hits in results:
+        assert (hits.kind[0], hits.count[0]) == (Kind.CROSSING, 2)
+        assert hits.t[0] == pytest.approx(ts, rel=1e-12)
+
+
+@pytest.mark.parametrize("height", [1e5, 1e7])
+def test_a_level_line_just_below_the_small_cap_of_a_tall_open_frustum_misses(height):
+    # It crosses the side 1e-9 below the small cap, where the open frustum has no surface; with
+    # the base's ulps as the height tolerance both crossings were kept.
+    kind, ts, results = _tall_and_infinite(height, False, (-1.0, 0.0, 1.0 - 1e-9),
+                                           (1.0, 0.0, 0.0))
+    assert (kind, ts) == (Kind.NONE, [])
+    for hits in results:
+        assert (hits.kind[0], hits.count[0]) == (Kind.NONE, 0)
