@@ -181,35 +181,57 @@ def _fit_axis(v, c, axis, tol):
     return rings, apex
 
 
-def _axis(along, ring, radius):
-    """The axis from along (apex to base centre, or between the ring centres) and the normal of
-    the ring (the large one), weighted by how well each is known.
+def _ring_plane(ring):
+    """(centre, unit normal, mean square of the vertices' heights over their plane, mean square
+    of their distances from the centre about its mean) of a ring's vertices."""
+    centre = ring.mean(axis=0)
+    centred = ring - centre
+    normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
+    heights = centred @ normal
+    radial = np.linalg.norm(centred - heights[:, None] * normal, axis=1)
+    return centre, normal, float(np.var(heights)), float(np.var(radial))
 
-    Both come from 32-bit vertices, with errors of a few ulps: along's direction is off by about
-    ulps / its length, the ring's normal by ulps / its radius. A flat cone's height is far below
-    its radius, and its along alone tilts the axis by that much more, and the cap with it: by
-    ulps times the slope at the rim (a cone of slope 150 missed its own cap by 25 ulps).
+
+def _axis(along, normal, radius, along_spread, plane_spread):
+    """The axis from along (apex to base centre, or between the ring centres) and the normal of
+    the (large) ring, weighted by how well each is known.
+
+    Both come from 32-bit vertices: along's direction is off by its ends' error / its length,
+    the normal by the ring's heights over its plane / its radius, and each error is measured:
+    along_spread is the mean square of the rings' vertex distances from their centres (a
+    centre off by e spreads them by about e; for an apex only 32-bit rounding), plane_spread
+    that of the ring's heights over its plane. A flat cone's along alone tilts its cap by ulps
+    times the slope at the rim (a cone of slope 150 missed its own cap by 25 ulps); and a ring
+    whose vertices lie in one plane to the last bit (a cone standing on z = 0) has that plane
+    for its cap, to the last bit, however far its mean lies from the axis (ulps, for an odd
+    number of sides or a turn applied in 32 bits): an edge on the ground across the base lies
+    across the cap, where a cap tilted by ulps was crossed mid-base or missed.
     """
     length = float(np.linalg.norm(along))
-    normal = np.linalg.svd(ring - ring.mean(axis=0), full_matrices=False)[2][-1]
     normal = normal if normal @ along >= 0 else -normal
-    axis = length * along + radius**2 * normal  # along / length weighted by length**2
+    # along / length and normal weighted by the inverses of their squared errors.
+    axis = along * length * plane_spread + normal * radius**2 * along_spread
     return axis / np.linalg.norm(axis)
 
 
 def _measure(v, rings, apex):
     """Cone parameters from ring centres and the apex, in float64."""
-    centres = [v[rows].mean(axis=0) for rows in rings]
+    # An apex (or a centre) stored in 32 bits is off by up to half an ulp of its coordinates.
+    rounding = (0.5 * np.spacing(np.float32(np.abs(v).max()))) ** 2
+    planes = [_ring_plane(v[rows]) for rows in rings]
+    centres = [plane[0] for plane in planes]
     if apex:
         vertex = v[apex[0]]
+        _, normal, plane_spread, radial_spread = planes[0]
         radius = float(np.linalg.norm(v[rings[0]] - centres[0], axis=1).mean())
-        axis = _axis(centres[0] - vertex, v[rings[0]], radius)
+        axis = _axis(centres[0] - vertex, normal, radius, radial_spread + rounding, plane_spread)
         height = float((centres[0] - vertex) @ axis)
         return vertex, axis, float(np.arctan2(radius, height)), height, 0.0, radius
     radii = [float(np.linalg.norm(v[rows] - ctr, axis=1).mean()) for rows, ctr in
              zip(rings, centres, strict=True)]
     big, small = (0, 1) if radii[0] > radii[1] else (1, 0)
-    towards_small = _axis(centres[small] - centres[big], v[rings[big]], radii[big])
+    towards_small = _axis(centres[small] - centres[big], planes[big][1], radii[big],
+                          planes[big][3] + planes[small][3] + rounding, planes[big][2])
     length = float((centres[small] - centres[big]) @ towards_small)
     height = radii[big] * length / (radii[big] - radii[small])
     vertex = centres[big] + height * towards_small

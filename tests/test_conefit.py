@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from addon.conefit import NotACone, fit_cone
+from addon.solver import Cone, Kind, intersect
 
 
 def cone_mesh(n=32, radius1=1.0, radius2=0.0, depth=2.0, fill="NGON"):
@@ -96,6 +97,27 @@ def test_a_flat_cone_keeps_its_rings_in_its_cap_planes(n, radii, depth, fill):
     if radii[1 - big] > 0:
         assert np.abs(rings[1 - big] - fit.h_min).max() <= 2 * ulp
     np.testing.assert_allclose(fit.axis, [0, 0, -1 if big == 0 else 1], atol=1e-7)
+
+
+@pytest.mark.parametrize("n, radius2", [(7, 0.0), (31, 0.0), (33, 0.4)])
+def test_a_line_in_the_plane_of_a_base_ring_lies_across_its_cap(n, radius2):
+    # A cone standing on z = 0 (Add › Mesh › Cone moved up by half its depth and applied,
+    # Geometry Nodes' Mesh Cone) holds its base ring in z = 0 to the last bit, but an odd
+    # number of sides puts the ring's mean ulps off the axis: the apex-to-mean direction tilted
+    # the cap through z = 0, and edges on the ground across the base crossed it mid-base or
+    # missed the cone.
+    verts, edges, faces = cone_mesh(n, 1.0, radius2)
+    stored = (verts + np.array([0.0, 0.0, 1.0])).astype(np.float32).astype(np.float64)
+    assert (stored[:n, 2] == 0.0).all()
+    fit = fit_cone(stored, edges, faces)
+    cone = Cone(fit.vertex, fit.axis, fit.angle, fit.height, fit.h_min, fit.capped)
+    y = np.linspace(-0.8, 0.8, 9)
+    origins = np.stack([np.full(9, -3.0), y, np.zeros(9)], axis=1)
+    directions = np.stack([np.full(9, 6.1), np.full(9, 0.01), np.zeros(9)], axis=1)
+    hits = intersect(cone, origins, directions, 0.0, 1.0)
+    assert (hits.kind == Kind.SEGMENT).all()
+    # The chord's ends are on the base's rim (the polygon's vertices are within 1e-7 of it).
+    np.testing.assert_allclose(np.hypot(*hits.points[..., :2].T), 1.0, atol=1e-6)
 
 
 def test_default_cone_has_blenders_apex_and_axis():

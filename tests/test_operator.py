@@ -823,3 +823,22 @@ def test_objects_placed_by_a_selected_instancer_are_counted_as_not_read(instance
     scenes.select(plane, rail)  # no cone: the error says what it did not read
     with pytest.raises(RuntimeError, match=f"{placed} instanced objects"):
         bpy.ops.object.cone_intersect()
+
+
+@pytest.mark.parametrize("sides, turn, apply", [(32, 0.3, True), (64, 1.234, True),
+                                                (7, 0.0, False), (31, 0.0, False)])
+def test_edges_on_the_ground_across_a_cone_standing_there_mark_the_rim(sides, turn, apply):
+    # Its base ring lies in z = 0 to the last bit; a turn applied in 32 bits or an odd number
+    # of sides puts the ring's mean ulps off the axis, which tilted the fitted cap through the
+    # ground: edges across the base got a crossing mid-base, or no hit at all.
+    cone = scenes.add_cone(vertices=sides, location=(3.7, -2.2, 1), rotation=(0, 0, turn),
+                           apply=apply)
+    y = np.linspace(-0.8, 0.8, 9)
+    ground = scenes.add_edges("Ground", np.stack([np.full(9, 0.7), y - 2.2, np.zeros(9)], 1),
+                              np.stack([np.full(9, 6.8), y - 2.19, np.zeros(9)], 1))
+    scenes.select(cone, ground)
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    found = scenes.markers()
+    assert len(found) == 18 and {m["kind"] for m in found} == {"SEGMENT"}
+    rim = np.hypot(*(marker_points(found)[:, :2] - (3.7, -2.2)).T)
+    np.testing.assert_allclose(rim, 1.0, atol=1e-5)
