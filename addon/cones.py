@@ -160,16 +160,12 @@ def _marked_cone(settings):
     return cone, None, radius, _describe("marked cone", cone)
 
 
-# Blender's UI names for the object types whose RNA name reads otherwise.
-_TYPE_NAMES = {"FONT": "text", "META": "metaball", "GPENCIL": "grease pencil",
-               "GREASEPENCIL": "grease pencil"}
-
-
 def type_name(obj):
-    """What the object is, as the UI names it: "curve", "text", "point light"."""
+    """What the object is, as the UI names it: "curve", "text", "point light", "point cloud"
+    (Object.type's own item names: its identifiers read "font", "light_probe", "pointcloud")."""
     if obj.type == "LIGHT":
         return f"{obj.data.type.lower()} light"
-    return _TYPE_NAMES.get(obj.type, obj.type.lower())
+    return obj.bl_rna.properties["type"].enum_items[obj.type].name.lower()
 
 
 def read_cone(obj, depsgraph=None) -> SceneCone:

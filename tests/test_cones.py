@@ -266,6 +266,13 @@ def test_other_object_types_are_not_cones():
     ball = scenes.link(bpy.data.objects.new("Ball", bpy.data.metaballs.new("Ball")))
     with pytest.raises(NotACone, match=r"^a metaball$"):
         read_cone(ball, depsgraph())
+    bpy.ops.object.lightprobe_add()
+    with pytest.raises(NotACone, match=r"^a light probe$"):  # not "a light_probe"
+        read_cone(bpy.context.active_object, depsgraph())
+    if hasattr(bpy.data, "pointclouds"):
+        cloud = scenes.link(bpy.data.objects.new("Cloud", bpy.data.pointclouds.new("Cloud")))
+        with pytest.raises(NotACone, match=r"^a point cloud$"):  # not "a pointcloud"
+            read_cone(cloud, depsgraph())
 
 
 def test_placeholders_of_a_missing_library_are_neither_cones_nor_lines(tmp_path):
