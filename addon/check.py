@@ -1020,7 +1020,7 @@ def check_file(path: str, options: dict, *, display: str | None = None,
         bpy.context.preferences.filepaths.use_scripts_auto_execute = False
         newer = _newer_writer(path, bpy.app.version)
         try:
-            bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
+            _open(bpy, path)
         except RuntimeError as exc:
             raise CheckError(_blender_message(exc) + (f"; it was {newer}" if newer else "")
                              ) from None
@@ -1090,6 +1090,31 @@ def _zstd_start(data: bytes) -> bytes:
     return data[at + (1, 2, 1, 3)[data[at] >> 2 & 3]:]
 
 
+# A view layer name that no file is expected to hold (see _open).
+_NO_VIEW_LAYER = "Cone Hits checker: none"
+
+
+def _open(bpy, path):
+    """Open path without its UI, in the view layer it was saved in.
+
+    Without the file's UI, Blender keeps the window's view layer when the file's scene has one
+    of that name, and only else takes the file's own: every file was checked in the view layer
+    named like that of the file opened before it in the same process (or the startup's
+    "ViewLayer"), so that one file's result depended on which files a checker process had
+    opened, and a --jobs or --shard run could disagree with another on it."""
+    window = bpy.context.window
+    layer = window.view_layer if window is not None else None
+    name = layer.name if layer is not None else None
+    if layer is not None:
+        layer.name = _NO_VIEW_LAYER
+    try:
+        bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
+    except RuntimeError:
+        if layer is not None:
+            layer.name = name  # the open file is still the one it was renamed in
+        raise
+
+
 def _leave_edit_mode(bpy):
     """A file saved in edit mode opens in it, even with load_ui=False, and the line reader then
     takes only the selected edges of the mesh being edited: check every edge, in object mode."""
@@ -1149,6 +1174,10 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     if len(bpy.data.scenes) > 1:
         # Only the scene the file opens in is checked: say which, so that a wrong one is seen.
         notes.append(f"checked only the active scene {scene.name!r} of {len(bpy.data.scenes)}")
+    if len(scene.view_layers) > 1:
+        # Likewise its view layer (the one it was saved in), which decides what is excluded.
+        notes.append(f"checked only the view layer {bpy.context.view_layer.name!r} of "
+                     f"{len(scene.view_layers)}")
     if len(enabled) < len(objects):
         notes.append(f"skipped {len(objects) - len(enabled)} objects disabled in viewports")
     notes += [f"skipped cone {text}" for text in bad]

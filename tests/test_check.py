@@ -1312,6 +1312,18 @@ def test_a_file_with_several_scenes_names_the_one_checked(cli, tricky):
     assert "pass (checked only the active scene 'Layout' of 2)" in result.stdout
 
 
+def test_a_file_is_checked_in_the_view_layer_it_was_saved_in_and_says_which(cli, tricky,
+                                                                           tmp_path):
+    # Opened without its UI, a file took the view layer named like the one of the file opened
+    # before it in the process (first the startup's "ViewLayer"), and which one was not said.
+    shutil.copy(tricky / "two_scenes.blend", tmp_path / "a.blend")
+    shutil.copy(tricky / "two_layers.blend", tmp_path / "b.blend")
+    for files in ([tricky / "two_layers.blend"], [tmp_path / "a.blend", tmp_path / "b.blend"]):
+        result = cli.run(*files, "--jobs", "1")
+        assert result.returncode == 0, result.stdout + result.stderr
+        assert "pass (checked only the view layer 'Lookdev' of 2)" in result.stdout
+
+
 def test_a_folder_takes_regular_blend_files_of_any_case_and_reports_the_others(cli, files,
                                                                               tmp_path):
     folder, _ = files

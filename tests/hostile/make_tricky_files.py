@@ -1,7 +1,7 @@
 """Build the scenes the batch checker once got wrong without a word: disabled objects (also
 ones that others depend on), a missing library (also a nested one), a library that lost an
 object, a name shared by a local and a linked object or collection, a collection instance,
-several scenes.
+several scenes or view layers.
 
     python tests/hostile/make_tricky_files.py OUT_DIR                           (a Python with bpy)
     blender --background --factory-startup --python tests/hostile/make_tricky_files.py -- OUT_DIR
@@ -27,6 +27,9 @@ Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"C
   instance; "Verts", a plane instancing its child "VertCone" (a cone empty far from every line,
   checked itself) at its 4 vertices. Expected as good.blend, with "VertCone": 0.
 - two_scenes.blend: good.blend's scene "Layout", active, and an empty scene "Edit".
+- two_layers.blend: good.blend's scene with a second view layer "Lookdev", active, which
+  excludes "Beams" (the first is still called "ViewLayer", as in a new file). Expected
+  {"Cone": 2, "Spot": 0}: the pointer's hits.
 - name_clash.blend: a local "Cone" at (5, 0, 0) and a linked "Cone" (64 sides, radius 2,
   depth 3, at the origin) from lib/asset_lib.blend, and "Beam", one edge along x at z = 0
   crossing both twice. Expected {"Cone": 2, "Cone [asset_lib.blend]": 2}.
@@ -159,6 +162,14 @@ def two_scenes(out):
     scenes.save(os.path.join(out, "two_scenes.blend"), EXPECTED)
 
 
+def two_layers(out):
+    scene = scene_with_cones()
+    lookdev = scene.view_layers.new("Lookdev")
+    lookdev.layer_collection.children["Beams"].exclude = True
+    bpy.context.window.view_layer = lookdev
+    scenes.save(os.path.join(out, "two_layers.blend"), {"Cone": 2, "Spot": 0})
+
+
 def name_clash(out):
     library = os.path.join(out, "lib", "asset_lib.blend")
     os.makedirs(os.path.dirname(library), exist_ok=True)
@@ -258,8 +269,8 @@ def unseen_cones(out):
 
 def main(out):
     os.makedirs(out, exist_ok=True)
-    for build in (disabled, depended_on, instanced, instancers, two_scenes, name_clash, linked_set,
-                  missing_library, object_gone, nested, unseen_cones):
+    for build in (disabled, depended_on, instanced, instancers, two_scenes, two_layers, name_clash,
+                  linked_set, missing_library, object_gone, nested, unseen_cones):
         build(out)
 
 
