@@ -1158,10 +1158,16 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     names = _enabled_in_viewports(bpy.context.view_layer)
     enabled = [obj for obj in objects if obj.name_full in names]
     cones, bad, others = split_selection(enabled, depsgraph)
+    where = "in the scene"
     if options.get("collection"):
         collection = _collection(bpy, scene, options["collection"])
         members = {obj.name_full for obj in collection.all_objects}
         others = [obj for obj in others if obj.name_full in members]
+        where = f"in collection {collection.name_full!r}"
+        if members and not members & names:
+            # Its lines are there, only not checked: "no lines" sent the user to look for them.
+            where += (f" (its objects are not in view layer {bpy.context.view_layer.name!r}: "
+                      "excluded or disabled in viewports)")
     batches, skipped = read_lines(others, depsgraph, edge_mode=options["edge_mode"],
                                   empty_mode=options["empty_mode"],
                                   empty_axis=options["empty_axis"])
@@ -1201,7 +1207,7 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
         row["hits"] = len(table)
     else:
         notes.insert(0, "nothing to check: " + (
-            "no cones" if not cones else "no lines") + " in the scene")
+            "no cones in the scene" if not cones else f"no lines {where}"))
     if expected is not None:
         unseen = [name for name in expected if name not in counts]
         row["mismatches"] += _count_mismatches(

@@ -1312,6 +1312,16 @@ def test_a_file_with_several_scenes_names_the_one_checked(cli, tricky):
     assert "pass (checked only the active scene 'Layout' of 2)" in result.stdout
 
 
+def test_no_lines_in_a_collection_out_of_the_view_layer_says_so(cli, tricky):
+    # "no lines in the scene" sent the user looking for lines that are there, in a collection
+    # the view layer checked excludes.
+    result = cli.run(tricky / "two_layers.blend", "--collection", "Beams")
+    assert ("nothing to check: no lines in collection 'Beams' (its objects are not in view "
+            "layer 'Lookdev': excluded or disabled in viewports)") in result.stdout
+    result = cli.run(tricky / "two_scenes.blend", "--collection", "Scene Collection")
+    assert "nothing to check" not in result.stdout
+
+
 def test_a_file_is_checked_in_the_view_layer_it_was_saved_in_and_says_which(cli, tricky,
                                                                            tmp_path):
     # Opened without its UI, a file took the view layer named like the one of the file opened
