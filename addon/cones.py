@@ -161,11 +161,6 @@ def _marked_cone(settings):
     return cone, None, radius, _describe("marked cone", cone)
 
 
-# Blender's UI names for the object types whose RNA name reads otherwise.
-_TYPE_NAMES = {"FONT": "text", "META": "metaball", "GPENCIL": "grease pencil",
-               "GREASEPENCIL": "grease pencil"}
-
-
 # Objects drawn as lines that are no line source (only mesh edges and empties are): the checker
 # names these, where a scene's beam drawn as a curve would otherwise go unchecked unsaid, but not
 # the cameras and lights every scene has, which nobody means as lines.
@@ -180,10 +175,11 @@ def not_lines(objects) -> Counter:
 
 
 def type_name(obj):
-    """What the object is, as the UI names it: "curve", "text", "point light"."""
+    """What the object is, as the UI names it: "curve", "text", "point light", "point cloud"
+    (Object.type's own item names: its identifiers read "font", "light_probe", "pointcloud")."""
     if obj.type == "LIGHT":
         return f"{obj.data.type.lower()} light"
-    return _TYPE_NAMES.get(obj.type, obj.type.lower())
+    return obj.bl_rna.properties["type"].enum_items[obj.type].name.lower()
 
 
 def read_cone(obj, depsgraph=None) -> SceneCone:
