@@ -13,6 +13,7 @@ means "a cone that cannot be used" (flat spot, singular transform), to be report
 import math
 from collections import Counter
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -50,6 +51,10 @@ def _metres(value):
     return f"{value:.4g} m"
 
 
+def _half_angle(cone):
+    return f"half-angle {_degrees(cone.angle)}"
+
+
 def _extent(cone):
     if not math.isfinite(cone.height):
         return "infinite"
@@ -60,10 +65,38 @@ def _extent(cone):
 
 def _describe(label, cone, sides=None):
     parts = [f"{sides} sides"] if sides else []
-    parts += [f"half-angle {_degrees(cone.angle)}", _extent(cone)]
+    parts += [_half_angle(cone), _extent(cone)]
     if math.isfinite(cone.height) or cone.h_min > 0.0:
         parts.append("closed" if cone.capped else "open")
     return f"{label}: " + ", ".join(parts)
+
+
+# How far from a similarity the transform may be across the axis (and from square to it) for
+# the world to show a circular cone: 32-bit rotations are orthogonal to ~1e-7.
+_CIRCULAR = 1e-5
+
+
+def world_parts(scene_cone) -> list[str]:
+    """What the summary's numbers (local ones, those of the cone settings) are in the world,
+    where the object's transform changes them: ["world height 6 m"] for a cone scaled by 3,
+    also "world half-angle ..." where the scale along the axis differs from that across it;
+    ["elliptic in the world (uneven scale across its axis)"] where no circular cone is left
+    (the add-on still solves it exactly, in local space); [] where nothing changes."""
+    cone, linear = scene_cone.cone, scene_cone.matrix_world[:3, :3]
+    mu, mv, ma = (linear @ row for row in cone.frame)
+    across = float(np.linalg.norm(mu))
+    along = float(np.linalg.norm(ma))
+    skew = max(abs(float(mu @ mv)), abs(float(ma @ mu)), abs(float(ma @ mv)))
+    if (abs(across - float(np.linalg.norm(mv))) > _CIRCULAR * across
+            or skew > _CIRCULAR * across * max(across, along)):
+        return ["elliptic in the world (uneven scale across its axis)"]
+    world = SimpleNamespace(height=cone.height * along, h_min=cone.h_min * along,
+                            angle=math.atan(math.tan(cone.angle) * across / along))
+    parts = []
+    for local, seen in ((_half_angle(cone), _half_angle(world)), (_extent(cone), _extent(world))):
+        if seen != local:
+            parts.append(f"world {seen}")
+    return parts
 
 
 def _matrix(obj):

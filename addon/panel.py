@@ -5,7 +5,7 @@ import textwrap
 
 import bpy
 
-from .cones import NotACone, read_cone
+from .cones import NotACone, read_cone, world_parts
 from .markers import is_marker
 from .properties import SHARED_OPTIONS
 
@@ -33,7 +33,8 @@ def status_text(obj, depsgraph=None):
         return (f"Cone Hits marker: cone {obj.get('cone', '?')}, source {obj.get('source', '?')}"
                 f", index {obj.get('index', '?')}, t {t}")
     try:
-        return read_cone(obj, depsgraph).summary
+        found = read_cone(obj, depsgraph)
+        return ", ".join([found.summary, *world_parts(found)])
     except NotACone as exc:
         return f"not a cone ({exc})"
     except Exception as exc:  # a drawing panel must show, not raise

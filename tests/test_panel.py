@@ -75,6 +75,35 @@ def test_status_line_says_what_the_add_on_sees(scene):
     assert status_text(None) == "no active object"
 
 
+def test_status_line_says_what_a_scaled_cone_is_in_the_world(scene):
+    # The summary's numbers are local (those of the cone settings): a cone scaled by 3 read
+    # "height 2 m" beside Dimensions of 6 m, with nothing to say so.
+    def status(obj):
+        bpy.context.view_layer.update()
+        return status_text(obj, bpy.context.evaluated_depsgraph_get())
+
+    local = "mesh cone: 32 sides, half-angle 26.57°, height 2 m, closed"
+    turned = scenes.add_cone("Turned", rotation=(0.3, -1.1, 2.0), location=(5, 6, 7))
+    assert status(turned) == local
+    assert status(scenes.add_cone("Big", scale=(3, 3, 3))) == local + ", world height 6 m"
+    # Along the axis only (local z): the half-angle changes too, atan(1 / 4).
+    assert status(scenes.add_cone("Tall", scale=(1, 1, 2))) == (
+        local + ", world half-angle 14.04°, world height 4 m")
+    # Across it, unevenly: no circular cone in the world (one parent's shear does the same).
+    assert status(scenes.add_cone("Wide", scale=(2, 1, 1))) == (
+        local + ", elliptic in the world (uneven scale across its axis)")
+    parent = scenes.add_empty("Parent", scale=(1, 1, 3))
+    sheared = scenes.add_cone("Sheared", rotation=(0.0, 0.5, 0.0))
+    sheared.parent = parent
+    assert status(sheared).endswith(", elliptic in the world (uneven scale across its axis)")
+    frustum = scenes.add_cone("Frustum", radius2=0.5, scale=(2, 2, 2))
+    assert status(frustum).endswith(
+        "heights 2 m to 4 m from the apex, closed, world heights 4 m to 8 m from the apex")
+    spot = scenes.add_spot(spot_size=math.radians(40))
+    spot.scale = (1.0, 1.0, 0.5)
+    assert status(spot) == "spot cone: half-angle 20°, infinite, world half-angle 36.05°"
+
+
 def test_status_line_never_raises_on_any_object_type(scene):
     camera = scenes.link(bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera")))
     curve = scenes.link(bpy.data.objects.new("Curve", bpy.data.curves.new("Curve", "CURVE")))
