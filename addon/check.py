@@ -1091,7 +1091,7 @@ def _zstd_start(data: bytes) -> bytes:
 
 
 # A view layer name that no file is expected to hold (see _open).
-_NO_VIEW_LAYER = "Cone Hits checker: none"
+_NO_VIEW_LAYER = f"Cone Hits checker {os.getpid()}: none"
 
 
 def _open(bpy, path):
@@ -1104,15 +1104,10 @@ def _open(bpy, path):
     opened, and a --jobs or --shard run could disagree with another on it."""
     window = bpy.context.window
     layer = window.view_layer if window is not None else None
-    name = layer.name if layer is not None else None
     if layer is not None:
+        # (The file it is renamed in is closed now, never saved: nothing to restore.)
         layer.name = _NO_VIEW_LAYER
-    try:
-        bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
-    except RuntimeError:
-        if layer is not None:
-            layer.name = name  # the open file is still the one it was renamed in
-        raise
+    bpy.ops.wm.open_mainfile(filepath=path, load_ui=False, use_scripts=False)
 
 
 def _leave_edit_mode(bpy):

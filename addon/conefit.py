@@ -181,15 +181,29 @@ def _fit_axis(v, c, axis, tol):
     return rings, apex
 
 
-def _ring_plane(ring):
-    """(centre, unit normal, mean square of the vertices' heights over their plane, mean square
-    of their distances from the centre about its mean) of a ring's vertices."""
+def _ring_plane(ring, rounding):
+    """(centre, unit normal, the mean square error of the vertices' heights over their plane,
+    the variance of their distances from the centre) of a ring's vertices.
+
+    A ring whose vertices share one coordinate bit for bit (a cone standing on z = 0, or on any
+    level of its unturned frame) lies in that coordinate plane exactly: its normal is that axis
+    with no error. Otherwise the heights' spread is divided by the degrees of freedom the plane
+    leaves (a plane through 3 points fits them exactly, and 4 leave one), and never counted below
+    32-bit rounding (rounding: its square), which a few points can hide."""
     centre = ring.mean(axis=0)
     centred = ring - centre
-    normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
-    heights = centred @ normal
+    exact = np.flatnonzero(np.ptp(ring, axis=0) == 0.0)
+    if exact.size:
+        normal = np.zeros(3)
+        normal[exact[0]] = 1.0
+        heights, spread = np.zeros(len(ring)), 0.0
+    else:
+        normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
+        heights = centred @ normal
+        free = len(ring) - 3
+        spread = max(float(heights @ heights) / free if free else 0.0, rounding)
     radial = np.linalg.norm(centred - heights[:, None] * normal, axis=1)
-    return centre, normal, float(np.var(heights)), float(np.var(radial))
+    return centre, normal, spread, float(np.var(radial))
 
 
 def _axis(along, normal, radius, along_spread, plane_spread):
@@ -198,14 +212,15 @@ def _axis(along, normal, radius, along_spread, plane_spread):
 
     Both come from 32-bit vertices: along's direction is off by its ends' error / its length,
     the normal by the ring's heights over its plane / its radius, and each error is measured:
-    along_spread is the mean square of the rings' vertex distances from their centres (a
-    centre off by e spreads them by about e; for an apex only 32-bit rounding), plane_spread
-    that of the ring's heights over its plane. A flat cone's along alone tilts its cap by ulps
-    times the slope at the rim (a cone of slope 150 missed its own cap by 25 ulps); and a ring
-    whose vertices lie in one plane to the last bit (a cone standing on z = 0) has that plane
-    for its cap, to the last bit, however far its mean lies from the axis (ulps, for an odd
-    number of sides or a turn applied in 32 bits): an edge on the ground across the base lies
-    across the cap, where a cap tilted by ulps was crossed mid-base or missed.
+    along_spread is the variance of the rings' vertex distances from their centres (a centre
+    off by e spreads them by about e; for an apex only 32-bit rounding), plane_spread the mean
+    square error of the ring's heights over its plane (see _ring_plane). A flat cone's along
+    alone tilts its cap by ulps times the slope at the rim (a cone of slope 150 missed its own
+    cap by 25 ulps); and a ring whose vertices lie in one plane to the last bit (a cone
+    standing on z = 0) has that plane for its cap, to the last bit, however far its mean lies
+    from the axis (ulps, for an odd number of sides or a turn applied in 32 bits): an edge on
+    the ground across the base lies across the cap, where a cap tilted by ulps was crossed
+    mid-base or missed.
     """
     length = float(np.linalg.norm(along))
     normal = normal if normal @ along >= 0 else -normal
@@ -218,7 +233,7 @@ def _measure(v, rings, apex):
     """Cone parameters from ring centres and the apex, in float64."""
     # An apex (or a centre) stored in 32 bits is off by up to half an ulp of its coordinates.
     rounding = (0.5 * np.spacing(np.float32(np.abs(v).max()))) ** 2
-    planes = [_ring_plane(v[rows]) for rows in rings]
+    planes = [_ring_plane(v[rows], rounding) for rows in rings]
     centres = [plane[0] for plane in planes]
     if apex:
         vertex = v[apex[0]]

@@ -21,8 +21,8 @@ from .conefit import MAX_VERTICES, BadCone, NotACone, fit_cone
 from .lines import is_marker, is_placeholder, vertices_and_edges
 from .solver import Cone
 
-__all__ = ("BadCone", "NotACone", "SceneCone", "mesh_arrays", "read_cone", "selection_sources",
-           "split_selection", "type_name")
+__all__ = ("DRAWN_TYPES", "BadCone", "NotACone", "SceneCone", "mesh_arrays", "not_lines",
+           "read_cone", "selection_sources", "split_selection", "type_name", "world_parts")
 
 # A spot this close to a half-space (spot_size 180°) has no acute cone.
 FLAT_SPOT = 1e-6
@@ -80,16 +80,16 @@ def world_parts(scene_cone) -> list[str]:
     """What the summary's numbers (local ones, those of the cone settings) are in the world,
     where the object's transform changes them: ["world height 6 m"] for a cone scaled by 3,
     also "world half-angle ..." where the scale along the axis differs from that across it;
-    ["elliptic in the world (uneven scale across its axis)"] where no circular cone is left
+    ["elliptic in the world (sheared or scaled unevenly)"] where no right circular cone is left
     (the add-on still solves it exactly, in local space); [] where nothing changes."""
     cone, linear = scene_cone.cone, scene_cone.matrix_world[:3, :3]
     mu, mv, ma = (linear @ row for row in cone.frame)
     across = float(np.linalg.norm(mu))
     along = float(np.linalg.norm(ma))
-    skew = max(abs(float(mu @ mv)), abs(float(ma @ mu)), abs(float(ma @ mv)))
     if (abs(across - float(np.linalg.norm(mv))) > _CIRCULAR * across
-            or skew > _CIRCULAR * across * max(across, along)):
-        return ["elliptic in the world (uneven scale across its axis)"]
+            or abs(float(mu @ mv)) > _CIRCULAR * across * across
+            or max(abs(float(ma @ mu)), abs(float(ma @ mv))) > _CIRCULAR * across * along):
+        return ["elliptic in the world (sheared or scaled unevenly)"]
     world = SimpleNamespace(height=cone.height * along, h_min=cone.h_min * along,
                             angle=math.atan(math.tan(cone.angle) * across / along))
     parts = []
@@ -212,7 +212,8 @@ def type_name(obj):
     (Object.type's own item names: its identifiers read "font", "light_probe", "pointcloud")."""
     if obj.type == "LIGHT":
         return f"{obj.data.type.lower()} light"
-    return obj.bl_rna.properties["type"].enum_items[obj.type].name.lower()
+    # (Blender 4.2 names its new grease pencil "Grease Pencil v3".)
+    return obj.bl_rna.properties["type"].enum_items[obj.type].name.lower().removesuffix(" v3")
 
 
 def read_cone(obj, depsgraph=None) -> SceneCone:

@@ -120,6 +120,26 @@ def test_a_line_in_the_plane_of_a_base_ring_lies_across_its_cap(n, radius2):
     np.testing.assert_allclose(np.hypot(*hits.points[..., :2].T), 1.0, atol=1e-6)
 
 
+@pytest.mark.parametrize("n", [3, 4, 5, 8])
+@pytest.mark.parametrize("offset", [0.0, 1000.0])
+def test_a_slender_cone_of_few_sides_keeps_its_axis_in_32_bits(n, offset):
+    # A plane through 3 rounded points fits them exactly, and through 4 nearly: their spread
+    # about it said the ring's normal was known exactly, and the axis took it alone, 100 times
+    # worse than the apex-to-centre direction of a slender cone (the rim moved 1e-5 of 0.1).
+    rng = np.random.default_rng(n)
+    verts, edges, faces = cone_mesh(n, 0.1, 0.0, 10.0)
+    worst = 0.0
+    for _ in range(20):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        stored = (verts @ q.T + offset).astype(np.float32).astype(np.float64)
+        axis = fit_cone(stored, edges, faces).axis
+        truth = q @ np.array([0.0, 0.0, -1.0])
+        worst = max(worst, float(np.linalg.norm(np.cross(axis, truth))))
+    # The apex's and the centre's own rounding over the height: a few ulps of the coordinates.
+    ulp = float(np.spacing(np.float32(offset + 10.0)))
+    assert worst * 10.0 < 8.0 * ulp
+
+
 def test_default_cone_has_blenders_apex_and_axis():
     fit = fit_cone(*cone_mesh())
     np.testing.assert_allclose(fit.vertex, [0, 0, 1], atol=1e-12)

@@ -91,11 +91,17 @@ def test_status_line_says_what_a_scaled_cone_is_in_the_world(scene):
         local + ", world half-angle 14.04°, world height 4 m")
     # Across it, unevenly: no circular cone in the world (one parent's shear does the same).
     assert status(scenes.add_cone("Wide", scale=(2, 1, 1))) == (
-        local + ", elliptic in the world (uneven scale across its axis)")
+        local + ", elliptic in the world (sheared or scaled unevenly)")
     parent = scenes.add_empty("Parent", scale=(1, 1, 3))
     sheared = scenes.add_cone("Sheared", rotation=(0.0, 0.5, 0.0))
     sheared.parent = parent
-    assert status(sheared).endswith(", elliptic in the world (uneven scale across its axis)")
+    assert status(sheared).endswith(", elliptic in the world (sheared or scaled unevenly)")
+    # A shear across the axis is no circle however tall the cone is stretched (it compared
+    # with the stretch and passed).
+    stretched = scenes.add_cone("Stretched", scale=(1, 1, 1e6))
+    stretched.parent = scenes.add_empty("Skew", rotation=(0.0, 0.0, math.pi / 4),
+                                        scale=(1, 2, 1))
+    assert status(stretched).endswith(", elliptic in the world (sheared or scaled unevenly)")
     frustum = scenes.add_cone("Frustum", radius2=0.5, scale=(2, 2, 2))
     assert status(frustum).endswith(
         "heights 2 m to 4 m from the apex, closed, world heights 4 m to 8 m from the apex")
