@@ -102,10 +102,25 @@ class Kind(IntEnum):
     INVALID = 4  #: zero direction, non-finite origin or direction; NaN, reversed or empty t-range
 
 
+def _floats(value, name: str) -> np.ndarray:
+    """value as float64, refusing what numpy would turn into numbers silently: a string ("1.5",
+    ["0", "0", "1"]), None (NaN, which made every row INVALID instead of an error) and complex
+    values (whose imaginary part it drops with a warning)."""
+    if value is None or isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} must be numbers, got {value!r}")
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind in "USc":
+            raise TypeError(arr.dtype)
+        return arr.astype(np.float64, copy=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be numbers, got {value!r}") from exc
+
+
 def _vector(value, name: str) -> np.ndarray:
     try:
-        vec = np.array(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError) as exc:
+        vec = _floats(value, name).reshape(-1)
+    except ValueError as exc:
         raise ValueError(f"{name} must be a 3-vector of numbers, got {value!r}") from exc
     if vec.shape != (3,):
         raise ValueError(f"{name} must be a 3-vector, got shape {np.shape(value)}")
@@ -115,10 +130,24 @@ def _vector(value, name: str) -> np.ndarray:
 
 
 def _number(value, name: str) -> float:
+    # A bool is refused: Cone(vertex, axis, angle, height, True) meant capped, not h_min = 1.
     try:
-        return float(value)
-    except (TypeError, ValueError) as exc:
+        if isinstance(value, (bool, np.bool_)):
+            raise ValueError(value)
+        arr = _floats(value, name)
+        if arr.size != 1:
+            raise ValueError(arr.shape)
+    except ValueError as exc:
         raise ValueError(f"{name} must be a number, got {value!r}") from exc
+    return float(arr.reshape(()))
+
+
+def _flag(value, name: str) -> bool:
+    # bool("no") is True and bool(None) False: only a truth value (or 0 and 1) says which.
+    if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer))
+                                               and value in (0, 1)):
+        return bool(value)
+    raise ValueError(f"{name} must be True or False, got {value!r}")
 
 
 class Cone:
@@ -161,7 +190,7 @@ class Cone:
         self.slope = math.tan(angle)
         self.height = height
         self.h_min = h_min
-        self.capped = bool(capped)
+        self.capped = _flag(capped, "capped")
         self._frame = frame = _frame(axis)
         # A frame of signed unit vectors (axis along a coordinate axis) is a permutation.
         self._perm = self._signs = None
@@ -189,6 +218,8 @@ class Cone:
             raise ValueError(f"radii must be finite and >= 0, got {radius1!r}, {radius2!r}")
         if r1 < r2:
             c1, c2, r1, r2 = c2, c1, r2, r1
+        if r1 == 0.0:
+            raise ValueError("radii are both 0: a cone needs a base of non-zero radius")
         if r1 == r2:
             raise ValueError("equal radii make a cylinder, not a cone")
         span = c1 - c2
@@ -267,8 +298,8 @@ class Hits:
 
 def _lines(value, name: str) -> np.ndarray:
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+        arr = _floats(value, name)
+    except ValueError as exc:
         raise ValueError(f"{name} must be an array of numbers of shape (3,) or (N, 3)") from exc
     if arr.ndim == 1 and arr.shape == (3,):
         arr = arr[None, :]
@@ -279,9 +310,10 @@ def _lines(value, name: str) -> np.ndarray:
 
 def _range(value, n: int, name: str) -> np.ndarray:
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a number or an array of N numbers") from exc
+        arr = _floats(value, name)
+    except ValueError as exc:
+        raise ValueError(f"{name} must be a number or an array of N numbers, got "
+                         f"{value!r}") from exc
     if arr.ndim == 0:
         return np.broadcast_to(arr, (n,))  # a view: no memory per line
     if arr.shape != (n,):

@@ -11,6 +11,7 @@ that the floats the solver sees are off by ulps from the degenerate geometry the
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -622,6 +623,50 @@ def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
     args = {"vertex": (0, 0, 0), "axis": (0, 0, 1), "angle": 0.5, "height": 2.0} | kwargs
     with pytest.raises(ValueError, match=name):
         Cone(**args)
+
+
+# Found by the session-9 hunt: numpy and float() turn strings, None, complex values and bools
+# into numbers without a word: angle="0.5" was taken, t_min=None made every row INVALID, a
+# complex origin lost its imaginary part with only a warning, Cone(v, a, angle, 2.0, True) (capped
+# meant) made a frustum with h_min = 1, and capped="no" made a closed cone.
+@pytest.mark.parametrize(("kwargs", "name"), [
+    ({"angle": "0.5"}, "angle"), ({"angle": np.complex128(0.5)}, "angle"),
+    ({"angle": True}, "angle"), ({"height": "2"}, "height"), ({"height": True}, "height"),
+    ({"h_min": True}, "h_min"), ({"vertex": np.array([1j, 0, 0])}, "vertex"),
+    ({"axis": ("0", "0", "1")}, "axis"), ({"capped": "no"}, "capped"),
+    ({"capped": None}, "capped"), ({"capped": 2}, "capped"), ({"capped": 0.5}, "capped")])
+def test_cone_parameters_that_are_not_numbers_or_flags_raise(kwargs, name):
+    args = {"vertex": (0, 0, 0), "axis": (0, 0, 1), "angle": 0.5, "height": 2.0} | kwargs
+    with pytest.raises(ValueError, match=name):
+        Cone(**args)
+
+
+@pytest.mark.parametrize("capped", [True, False, np.True_, np.False_, 1, 0, np.int64(1)])
+def test_capped_takes_any_truth_value_that_is_one(capped):
+    cone = Cone((0, 0, 0), (0, 0, 1), 0.5, 2.0, capped=capped)
+    assert cone.capped is bool(capped)
+    assert Cone.from_rings((0, 0, 0), 1.0, (0, 0, 1), 0.0, capped=capped).capped is bool(capped)
+
+
+@pytest.mark.parametrize(("origins", "directions", "t_min", "t_max", "name"), [
+    (np.array([(-3, 0, 1j)]), (1, 0, 0), 0.0, 1.0, "origins"),
+    ((-3, 0, 1), np.array([1 + 0j, 0, 0]), 0.0, 1.0, "directions"),
+    (("-3", "0", "1"), (1, 0, 0), 0.0, 1.0, "origins"), ((-3, 0, 1), (1, 0, 0), None, 1.0, "t_min"),
+    ((-3, 0, 1), (1, 0, 0), 0.0, None, "t_max"), ((-3, 0, 1), (1, 0, 0), "0", 1.0, "t_min"),
+    ((-3, 0, 1), (1, 0, 0), 0.0, np.complex128(1), "t_max")])
+def test_lines_and_ranges_that_are_not_numbers_raise(origins, directions, t_min, t_max, name):
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # (numpy's ComplexWarning is no answer either)
+        with pytest.raises(ValueError, match=name):
+            intersect(cone, origins, directions, t_min, t_max)
+
+
+def test_radii_both_zero_are_no_cone_rather_than_a_cylinder():
+    for call in (lambda: Cone.from_rings((0, 0, 0), 0.0, (0, 0, 1), 0.0),
+                 lambda: Cone.from_apex_base((0, 0, 1), (0, 0, 0), 0.0)):
+        with pytest.raises(ValueError, match="both 0"):
+            call()
 
 
 def test_any_axis_length_is_normalised():
