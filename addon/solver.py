@@ -158,10 +158,13 @@ class Cone:
     from the apex to the base (math.inf: the infinite nappe); h_min: in [0, height), the height of
     the top cap of a frustum (0: a full cone); capped: the caps (the disks at h_min > 0 and at a
     finite height) belong to the surface, i.e. the cone is a closed solid.
+
+    The attributes (vertex, axis, angle, slope, height, h_min, capped) are read-only: the solver
+    works from quantities derived from them here, which an assignment would leave stale.
     """
 
-    __slots__ = ("_frame", "_perm", "_signs", "_sphere", "_vertex_frame", "_vertex_size", "angle",
-                 "axis", "capped", "h_min", "height", "slope", "vertex")
+    __slots__ = ("_angle", "_axis", "_capped", "_frame", "_h_min", "_height", "_perm", "_signs",
+                 "_slope", "_sphere", "_vertex", "_vertex_frame", "_vertex_size")
 
     def __init__(self, vertex, axis, angle, height=math.inf, h_min=0.0, capped=True):
         vertex = _vector(vertex, "vertex")
@@ -184,13 +187,13 @@ class Cone:
         if h_min >= height:
             raise ValueError(f"height must be greater than h_min, got height={height!r}, "
                              f"h_min={h_min!r}")
-        self.vertex = vertex
-        self.axis = axis
-        self.angle = angle
-        self.slope = math.tan(angle)
-        self.height = height
-        self.h_min = h_min
-        self.capped = _flag(capped, "capped")
+        self._vertex = vertex
+        self._axis = axis
+        self._angle = angle
+        self._slope = math.tan(angle)
+        self._height = height
+        self._h_min = h_min
+        self._capped = _flag(capped, "capped")
         self._frame = frame = _frame(axis)
         # A frame of signed unit vectors (axis along a coordinate axis) is a permutation.
         self._perm = self._signs = None
@@ -205,7 +208,7 @@ class Cone:
             k2 = self.slope * self.slope
             centre = min((1.0 + k2) * (height + h_min) / 2.0, height)
             self._sphere = (centre, math.sqrt(k2 * height * height + (height - centre) ** 2))
-        for arr in (self.vertex, self.axis, self._frame, self._vertex_frame):
+        for arr in (self._vertex, self._axis, self._frame, self._vertex_frame):
             arr.flags.writeable = False
 
     @classmethod
@@ -236,6 +239,41 @@ class Cone:
     def from_apex_base(cls, apex, base_centre, radius, capped=True) -> Cone:
         """The finite cone with its apex, the centre of its base disk and the base radius."""
         return cls.from_rings(base_centre, radius, apex, 0.0, capped=capped)
+
+    @property
+    def vertex(self) -> np.ndarray:
+        """The apex (read-only array)."""
+        return self._vertex
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The unit axis from the apex into the cone (read-only array)."""
+        return self._axis
+
+    @property
+    def angle(self) -> float:
+        """The half-angle, radians."""
+        return self._angle
+
+    @property
+    def slope(self) -> float:
+        """tan(angle): the radius per unit of height."""
+        return self._slope
+
+    @property
+    def height(self) -> float:
+        """Distance from the apex to the base along the axis (math.inf: infinite)."""
+        return self._height
+
+    @property
+    def h_min(self) -> float:
+        """Height of a frustum's small cap (0: a full cone)."""
+        return self._h_min
+
+    @property
+    def capped(self) -> bool:
+        """Whether the caps belong to the surface (a closed solid)."""
+        return self._capped
 
     @property
     def frame(self) -> np.ndarray:

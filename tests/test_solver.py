@@ -669,6 +669,20 @@ def test_radii_both_zero_are_no_cone_rather_than_a_cylinder():
             call()
 
 
+# Found by the session-9 hunt: the attributes were writable, and the solver works from what
+# the constructor derived from them (slope, bounding sphere, frame): after cone.height = 10 a
+# line across it at h = 5 crossed in the lean tier, and the tangent beside it, left to the exact
+# tiers and their stale bounding sphere, came back NONE; cone.angle = 1.0 changed nothing.
+@pytest.mark.parametrize(("name", "value"), [
+    ("vertex", np.ones(3)), ("axis", np.array([1.0, 0, 0])), ("angle", 1.0), ("slope", 2.0),
+    ("height", 10.0), ("h_min", 1.0), ("capped", False)])
+def test_cone_attributes_are_read_only(name, value):
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    with pytest.raises(AttributeError):
+        setattr(cone, name, value)
+    np.testing.assert_allclose(intersect(cone, (-3, 0, 1), (1, 0, 0)).t, [[2.5, 3.5]])
+
+
 def test_any_axis_length_is_normalised():
     for length in (1e-300, 1e-5, 1.0, 1e5, 1e300):
         cone = Cone((0, 0, 0), (0, 0, length), 0.5)
