@@ -102,10 +102,25 @@ class Kind(IntEnum):
     INVALID = 4  #: zero direction, non-finite origin or direction; NaN, reversed or empty t-range
 
 
+def _floats(value, name: str) -> np.ndarray:
+    """value as float64, refusing what numpy would turn into numbers silently: a string ("1.5",
+    ["0", "0", "1"]), None (NaN, which made every row INVALID instead of an error) and complex
+    values (whose imaginary part it drops with a warning)."""
+    if value is None or isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} must be numbers, got {value!r}")
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind in "USc":
+            raise TypeError(arr.dtype)
+        return arr.astype(np.float64, copy=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be numbers, got {value!r}") from exc
+
+
 def _vector(value, name: str) -> np.ndarray:
     try:
-        vec = np.array(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError) as exc:
+        vec = _floats(value, name).reshape(-1)
+    except ValueError as exc:
         raise ValueError(f"{name} must be a 3-vector of numbers, got {value!r}") from exc
     if vec.shape != (3,):
         raise ValueError(f"{name} must be a 3-vector, got shape {np.shape(value)}")
@@ -115,10 +130,24 @@ def _vector(value, name: str) -> np.ndarray:
 
 
 def _number(value, name: str) -> float:
+    # A bool is refused: Cone(vertex, axis, angle, height, True) meant capped, not h_min = 1.
     try:
-        return float(value)
-    except (TypeError, ValueError) as exc:
+        if isinstance(value, (bool, np.bool_)):
+            raise ValueError(value)
+        arr = _floats(value, name)
+        if arr.size != 1:
+            raise ValueError(arr.shape)
+    except ValueError as exc:
         raise ValueError(f"{name} must be a number, got {value!r}") from exc
+    return float(arr.reshape(()))
+
+
+def _flag(value, name: str) -> bool:
+    # bool("no") is True and bool(None) False: only a truth value (or 0 and 1) says which.
+    if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer))
+                                               and value in (0, 1)):
+        return bool(value)
+    raise ValueError(f"{name} must be True or False, got {value!r}")
 
 
 class Cone:
@@ -129,10 +158,13 @@ class Cone:
     from the apex to the base (math.inf: the infinite nappe); h_min: in [0, height), the height of
     the top cap of a frustum (0: a full cone); capped: the caps (the disks at h_min > 0 and at a
     finite height) belong to the surface, i.e. the cone is a closed solid.
+
+    The attributes (vertex, axis, angle, slope, height, h_min, capped) are read-only: the solver
+    works from quantities derived from them here, which an assignment would leave stale.
     """
 
-    __slots__ = ("_frame", "_perm", "_signs", "_sphere", "_vertex_frame", "_vertex_size", "angle",
-                 "axis", "capped", "h_min", "height", "slope", "vertex")
+    __slots__ = ("_angle", "_axis", "_capped", "_frame", "_h_min", "_height", "_perm", "_signs",
+                 "_slope", "_sphere", "_vertex", "_vertex_frame", "_vertex_size")
 
     def __init__(self, vertex, axis, angle, height=math.inf, h_min=0.0, capped=True):
         vertex = _vector(vertex, "vertex")
@@ -155,13 +187,13 @@ class Cone:
         if h_min >= height:
             raise ValueError(f"height must be greater than h_min, got height={height!r}, "
                              f"h_min={h_min!r}")
-        self.vertex = vertex
-        self.axis = axis
-        self.angle = angle
-        self.slope = math.tan(angle)
-        self.height = height
-        self.h_min = h_min
-        self.capped = bool(capped)
+        self._vertex = vertex
+        self._axis = axis
+        self._angle = angle
+        self._slope = math.tan(angle)
+        self._height = height
+        self._h_min = h_min
+        self._capped = _flag(capped, "capped")
         self._frame = frame = _frame(axis)
         # A frame of signed unit vectors (axis along a coordinate axis) is a permutation.
         self._perm = self._signs = None
@@ -176,7 +208,7 @@ class Cone:
             k2 = self.slope * self.slope
             centre = min((1.0 + k2) * (height + h_min) / 2.0, height)
             self._sphere = (centre, math.sqrt(k2 * height * height + (height - centre) ** 2))
-        for arr in (self.vertex, self.axis, self._frame, self._vertex_frame):
+        for arr in (self._vertex, self._axis, self._frame, self._vertex_frame):
             arr.flags.writeable = False
 
     @classmethod
@@ -189,6 +221,8 @@ class Cone:
             raise ValueError(f"radii must be finite and >= 0, got {radius1!r}, {radius2!r}")
         if r1 < r2:
             c1, c2, r1, r2 = c2, c1, r2, r1
+        if r1 == 0.0:
+            raise ValueError("radii are both 0: a cone needs a base of non-zero radius")
         if r1 == r2:
             raise ValueError("equal radii make a cylinder, not a cone")
         span = c1 - c2
@@ -205,6 +239,41 @@ class Cone:
     def from_apex_base(cls, apex, base_centre, radius, capped=True) -> Cone:
         """The finite cone with its apex, the centre of its base disk and the base radius."""
         return cls.from_rings(base_centre, radius, apex, 0.0, capped=capped)
+
+    @property
+    def vertex(self) -> np.ndarray:
+        """The apex (read-only array)."""
+        return self._vertex
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The unit axis from the apex into the cone (read-only array)."""
+        return self._axis
+
+    @property
+    def angle(self) -> float:
+        """The half-angle, radians."""
+        return self._angle
+
+    @property
+    def slope(self) -> float:
+        """tan(angle): the radius per unit of height."""
+        return self._slope
+
+    @property
+    def height(self) -> float:
+        """Distance from the apex to the base along the axis (math.inf: infinite)."""
+        return self._height
+
+    @property
+    def h_min(self) -> float:
+        """Height of a frustum's small cap (0: a full cone)."""
+        return self._h_min
+
+    @property
+    def capped(self) -> bool:
+        """Whether the caps belong to the surface (a closed solid)."""
+        return self._capped
 
     @property
     def frame(self) -> np.ndarray:
@@ -267,8 +336,8 @@ class Hits:
 
 def _lines(value, name: str) -> np.ndarray:
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+        arr = _floats(value, name)
+    except ValueError as exc:
         raise ValueError(f"{name} must be an array of numbers of shape (3,) or (N, 3)") from exc
     if arr.ndim == 1 and arr.shape == (3,):
         arr = arr[None, :]
@@ -279,9 +348,10 @@ def _lines(value, name: str) -> np.ndarray:
 
 def _range(value, n: int, name: str) -> np.ndarray:
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a number or an array of N numbers") from exc
+        arr = _floats(value, name)
+    except ValueError as exc:
+        raise ValueError(f"{name} must be a number or an array of N numbers, got "
+                         f"{value!r}") from exc
     if arr.ndim == 0:
         return np.broadcast_to(arr, (n,))  # a view: no memory per line
     if arr.shape != (n,):
