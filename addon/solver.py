@@ -73,6 +73,7 @@ lines built at every threshold.
 from __future__ import annotations
 
 import math
+import reprlib  # messages quote a bad value shortened, not a million-row list whole
 from enum import IntEnum
 
 import numpy as np
@@ -107,21 +108,22 @@ def _floats(value, name: str) -> np.ndarray:
     ["0", "0", "1"]), None (NaN, which made every row INVALID instead of an error) and complex
     values (whose imaginary part it drops with a warning)."""
     if value is None or isinstance(value, (str, bytes)):
-        raise ValueError(f"{name} must be numbers, got {value!r}")
+        raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}")
     try:
         arr = np.asarray(value)
         if arr.dtype.kind in "USc":
             raise TypeError(arr.dtype)
         return arr.astype(np.float64, copy=False)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be numbers, got {value!r}") from exc
+        raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}") from exc
 
 
 def _vector(value, name: str) -> np.ndarray:
     try:
         vec = _floats(value, name).reshape(-1)
     except ValueError as exc:
-        raise ValueError(f"{name} must be a 3-vector of numbers, got {value!r}") from exc
+        raise ValueError(f"{name} must be a 3-vector of numbers, "
+                         f"got {reprlib.repr(value)}") from exc
     if vec.shape != (3,):
         raise ValueError(f"{name} must be a 3-vector, got shape {np.shape(value)}")
     if not np.isfinite(vec).all():
@@ -138,7 +140,7 @@ def _number(value, name: str) -> float:
         if arr.size != 1:
             raise ValueError(arr.shape)
     except ValueError as exc:
-        raise ValueError(f"{name} must be a number, got {value!r}") from exc
+        raise ValueError(f"{name} must be a number, got {reprlib.repr(value)}") from exc
     return float(arr.reshape(()))
 
 
@@ -147,7 +149,7 @@ def _flag(value, name: str) -> bool:
     if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer))
                                                and value in (0, 1)):
         return bool(value)
-    raise ValueError(f"{name} must be True or False, got {value!r}")
+    raise ValueError(f"{name} must be True or False, got {reprlib.repr(value)}")
 
 
 class Cone:
@@ -351,7 +353,7 @@ def _range(value, n: int, name: str) -> np.ndarray:
         arr = _floats(value, name)
     except ValueError as exc:
         raise ValueError(f"{name} must be a number or an array of N numbers, got "
-                         f"{value!r}") from exc
+                         f"{reprlib.repr(value)}") from exc
     if arr.ndim == 0:
         return np.broadcast_to(arr, (n,))  # a view: no memory per line
     if arr.shape != (n,):

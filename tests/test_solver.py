@@ -662,6 +662,15 @@ def test_lines_and_ranges_that_are_not_numbers_raise(origins, directions, t_min,
             intersect(cone, origins, directions, t_min, t_max)
 
 
+def test_a_bad_value_is_quoted_shortened():
+    # A range of a million strings made a message (and its chained cause) of megabytes.
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    with pytest.raises(ValueError, match="t_min") as info:
+        intersect(cone, np.zeros((10**6, 3)), (1, 0, 0), ["0"] * 10**6)
+    assert len(str(info.value)) < 200
+    assert len(str(info.value.__cause__)) < 200
+
+
 def test_radii_both_zero_are_no_cone_rather_than_a_cylinder():
     for call in (lambda: Cone.from_rings((0, 0, 0), 0.0, (0, 0, 1), 0.0),
                  lambda: Cone.from_apex_base((0, 0, 1), (0, 0, 0), 0.0)):
