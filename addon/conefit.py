@@ -163,7 +163,10 @@ def _fit_axis(v, c, axis, tol):
         if abs(phases[0] - phases[1]) * small_radius / n > tol:
             raise NotACone("the two rings are twisted against each other")
         if abs(rho[rings[0]].mean() - rho[rings[1]].mean()) <= tol:
-            raise NotACone("a cylinder (equal radii), not a cone")
+            # (Mirror Z on a cone about its centre makes such rings too: each apex on the other
+            # cone's base centre.)
+            raise NotACone("two rings of equal radii (a cylinder, or a cone mirrored onto "
+                           "itself), not a cone")
     ring_heights = [h[rows].mean() for rows in rings]
     axis_rows = np.flatnonzero(on_axis)
     centres = {}

@@ -227,6 +227,15 @@ def test_cylinder_is_not_a_cone():
     refuses("cylinder", *cone_mesh(16, 1.0, 1.0))
 
 
+def test_a_cone_mirrored_onto_itself_is_not_called_a_cylinder_alone():
+    # Mirror Z about the centre puts each apex on the other cone's base centre: two rings of
+    # equal radii, which the message called "a cylinder" and nothing else.
+    verts, edges, faces = cone_mesh(16)
+    mirrored = np.vstack([verts, verts * [1.0, 1.0, -1.0]])
+    refuses("mirrored", mirrored, np.vstack([edges, edges + len(verts)]),
+            np.concatenate([faces, faces]))
+
+
 def test_non_uniform_scale_applied_makes_it_elliptic_not_a_cone():
     verts, edges, faces = cone_mesh()
     refuses("not", verts * [1.0, 1.3, 1.0], edges, faces)

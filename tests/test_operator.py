@@ -475,7 +475,8 @@ def test_no_cone_error_says_why_the_selected_meshes_are_not_cones():
     bevelled.modifiers.new("Bevel", "BEVEL")
     scenes.select(bpy.data.objects["Column"], bevelled, scenes.add_empty("Pointer"))
     assert_cancelled_without_change(
-        r"No usable cone among the selected objects \(.*Column: not a cone \(a cylinder")
+        r"No usable cone among the selected objects \(.*Column: not a cone "
+        r"\(two rings of equal radii \(a cylinder")
     assert_cancelled_without_change(r"Bevelled: not a cone \(")
     many = [scenes.add_edges(f"Edges {i}", [(0, 0, 0)], [(1, 0, 0)]) for i in range(5)]
     scenes.select(*many)
