@@ -263,7 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("files", nargs="*", metavar="FILE",
                         help=".blend files, or folders: every .blend inside (see --recursive)")
     parser.add_argument("--recursive", action="store_true",
-                        help="folders: also the .blend files in their subfolders")
+                        help="folders: also the .blend files in their subfolders (and in "
+                        "the folders that symbolic links lead to, each once)")
     parser.add_argument("--collection", metavar="NAME", type=_name,
                         help="line sources only from this collection and the ones inside it "
                         "(cones from the whole scene); a linked one also as \"NAME "
@@ -366,10 +367,19 @@ def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict
     files, errors = [], {}
     for argument in arguments:
         if os.path.isdir(argument):
+            # Symbolic links to folders are followed (a shot folder linked into the tree is
+            # part of it: os.walk left it out without a word), each folder once, so that a
+            # link back up the tree ends.
+            listed = set()
             # A folder that cannot be listed (no permission, a stale network mount) is an error
             # row: os.walk would skip it silently, and its files with it.
             for folder, subfolders, names in os.walk(argument, onerror=lambda exc: _error(
-                    errors, exc.filename, f"folder cannot be read ({exc.strerror})")):
+                    errors, exc.filename, f"folder cannot be read ({exc.strerror})"),
+                    followlinks=True):
+                if _identity(folder) in listed:
+                    subfolders.clear()
+                    continue
+                listed.add(_identity(folder))
                 subfolders.sort()
                 # Any case (SCENE.BLEND from a Windows share), but not the .blend1 backups.
                 for name in sorted(n for n in names if n.lower().endswith(".blend")):

@@ -224,6 +224,23 @@ def test_a_folder_means_every_blend_inside_and_recursive_its_subfolders(cli, fil
     assert set(_rows(_report(tmp_path / "deep.json"))) == {"a.blend", "b.blend"}
 
 
+def test_recursive_follows_links_to_folders_each_once_and_ends_on_a_loop(cli, files,
+                                                                        tmp_path):
+    # A pipeline's tree links in shot folders kept elsewhere: os.walk skipped them unsaid.
+    folder, _ = files
+    top, shot = tmp_path / "top", tmp_path / "elsewhere" / "shot"
+    (top / "sub").mkdir(parents=True)
+    shot.mkdir(parents=True)
+    shutil.copy(folder / "good.blend", top / "a.blend")
+    shutil.copy(folder / "good.blend", shot / "linked.blend")
+    os.symlink(shot, top / "sub" / "shot")
+    os.symlink(top, top / "sub" / "up")  # back up the tree: walked again, it would never end
+    result = cli.run(top, "--recursive", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert [row["path"] for row in _report(tmp_path / "r.json")["files"]] == [
+        str(top / "a.blend"), str(top / "sub" / "shot" / "linked.blend")]
+
+
 def test_scene_without_cones_passes_with_zero_hits_and_a_note(cli, files, tmp_path):
     folder, _ = files
     result = cli.run(folder / "empty.blend", "--json", tmp_path / "r.json")
