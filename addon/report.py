@@ -33,11 +33,15 @@ EXIT_CODES = {"pass": 0, "fail": 1, "error": 2}
 # What XML 1.0 does not allow in a document at all (not even escaped): most C0 controls,
 # surrogates and the non-characters U+FFFE, U+FFFF.
 XML_FORBIDDEN = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
-# Control characters made visible in the text table (a terminal would act on them).
-CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
-# What printable_name() spells out: the control characters and a backslash, but not the one
+# Control characters made visible in the text table (a terminal would act on them), with the
+# line and paragraph separators, which Python's splitlines() and log viewers take for line
+# ends, and the bidirectional formatting characters, which show the rest of a row (its
+# numbers, its status) reversed or reordered.
+INVISIBLE = "\x00-\x1f\x7f-\x9f\u061c\u200e\u200f\u2028-\u202e\u2066-\u2069"
+CONTROL = re.compile(f"[{INVISIBLE}]")
+# What printable_name() spells out: those characters and a backslash, but not the one
 # starting the \xff of a byte that is not UTF-8 (displayable(): always 80 to ff, lower case).
-NAME_SPELLED = re.compile("[\x00-\x1f\x7f-\x9f]|\\\\(?!x[89a-f][0-9a-f])")
+NAME_SPELLED = re.compile(f"[{INVISIBLE}]|\\\\(?!x[89a-f][0-9a-f])")
 
 
 def displayable(text: str) -> str:

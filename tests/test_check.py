@@ -1046,6 +1046,28 @@ def test_progress_prints_odd_file_names_escaped_one_line_each(cli, files, tmp_pa
     assert any("new\\nline.blend: pass" in line for line in progress), progress
 
 
+def test_line_separators_and_bidi_controls_in_names_are_spelled_out(cli, files, tmp_path):
+    # U+2028 ends a line for splitlines() and log viewers; U+202E shows the rest of the row,
+    # its status too, right to left.
+    folder, _ = files
+    names = ["line\u2028sep.blend", "para\u2029sep.blend", "rlo\u202eeulb.blend",
+             "isolate\u2067x.blend", "b.blend"]
+    for name in names:
+        shutil.copy(folder / "good.blend", tmp_path / name)
+    result = cli.run(tmp_path, "--jobs", "1", "--json", tmp_path / "r.json", "--junit",
+                     tmp_path / "r.xml")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert sorted(_rows(_report(tmp_path / "r.json"))) == sorted(names)  # the JSON as they are
+    spelled = ["line\\u2028sep.blend", "para\\u2029sep.blend", "rlo\\u202eeulb.blend",
+               "isolate\\u2067x.blend", "b.blend"]
+    table = [line.split()[0] for line in result.stdout.splitlines() if ".blend " in line]
+    assert sorted(os.path.basename(path) for path in table) == sorted(spelled), result.stdout
+    progress = [line for line in result.stderr.splitlines() if line.startswith("[")]
+    assert len(progress) == len(names), result.stderr
+    cases = ET.parse(tmp_path / "r.xml").getroot().iter("testcase")
+    assert sorted(os.path.basename(c.get("name")) for c in cases) == sorted(spelled)
+
+
 def test_a_folder_that_cannot_be_listed_is_an_error_row(tmp_path, monkeypatch):
     from addon import check
 
