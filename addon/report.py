@@ -22,6 +22,7 @@ import re
 import signal
 import stat
 import threading
+import unicodedata
 import xml.etree.ElementTree as ET
 
 ROW_KEYS = ("path", "status", "error", "cones", "lines", "hits", "raycast_hits",
@@ -304,13 +305,15 @@ class Table:
     """Rows printed as they come, with columns sized for the longest file name."""
 
     def __init__(self, paths: list[str], stream):
-        self.width = max([len(HEADER[0]), *(len(printable_name(p, path=True)) for p in paths)])
+        self.width = max([len(HEADER[0]), *(_columns(printable_name(p, path=True))
+                                            for p in paths)])
         self.stream = stream
         self._line(HEADER)
 
     def _line(self, cells):
         file, cones, lines, hits, deviation, grazing, status = cells
-        self._write(f"{file:<{self.width}}  {cones:>5}  {lines:>7}  {hits:>6}  "
+        file += " " * (self.width - _columns(file))
+        self._write(f"{file}  {cones:>5}  {lines:>7}  {hits:>6}  "
                     f"{deviation:>17}  {grazing:>7}  {printable(status)}\n")
 
     def _write(self, text: str) -> None:
@@ -328,6 +331,14 @@ class Table:
         files = "1 file" if s["files"] == 1 else f"{s['files']} files"
         errors = "1 error" if s["errors"] == 1 else f"{s['errors']} errors"
         self._write(f"{files}{took}: {s['passed']} passed, {s['failed']} failed, {errors}\n")
+
+
+def _columns(text: str) -> int:
+    """The terminal columns text takes: two for a wide character (CJK, most emoji), none for a
+    combining or formatting one. len() counted characters, so the columns after a Japanese
+    name, or one whose accents are combining marks (as macOS writes file names), were off."""
+    return sum(0 if unicodedata.combining(c) or unicodedata.category(c) in ("Me", "Mn", "Cf")
+               else 2 if unicodedata.east_asian_width(c) in "WF" else 1 for c in text)
 
 
 def printable(text: str) -> str:

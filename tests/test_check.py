@@ -1068,6 +1068,29 @@ def test_line_separators_and_bidi_controls_in_names_are_spelled_out(cli, files, 
     assert sorted(os.path.basename(c.get("name")) for c in cases) == sorted(spelled)
 
 
+def test_the_table_aligns_names_of_wide_and_combining_characters(cli, files, tmp_path):
+    import unicodedata
+
+    folder, _ = files
+    # Japanese takes two terminal columns a character, a combining accent (as macOS writes
+    # names) none.
+    for name in ("日本語のシーン.blend", "cafe\u0301.blend", "plain_longer_name.blend"):
+        shutil.copy(folder / "good.blend", tmp_path / name)
+    result = cli.run(tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+    def columns(text):
+        return sum(2 if unicodedata.east_asian_width(c) == "W" else
+                   0 if unicodedata.combining(c) else 1 for c in text)
+
+    rows = [line for line in result.stdout.splitlines() if ".blend " in line]
+    assert len(rows) == 3, result.stdout
+    # Where the cones column ends, in columns: the same on every row, and on the header's.
+    ends = {columns(line[:line.index(" 2 ") + 2]) for line in rows}
+    header = next(line for line in result.stdout.splitlines() if line.startswith("file "))
+    assert ends == {columns(header[:header.index("cones") + 5])}, result.stdout
+
+
 def test_a_folder_that_cannot_be_listed_is_an_error_row(tmp_path, monkeypatch):
     from addon import check
 
