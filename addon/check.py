@@ -454,6 +454,35 @@ def _check(args) -> int:
     if problem:
         return _refuse(problem)
     started = time.monotonic()
+    # SIGTERM: a scheduler cancelling the job; SIGINT: Ctrl+C, which a Blender binary's own
+    # handler would only note, checking on for hours, and a second Ctrl+C would kill it
+    # before any report is written. Caught from the start: listing a large tree on a network
+    # share takes a while, and a job cancelled meanwhile died leaving the previous run's
+    # reports in place, which merge and CI then took for this run's.
+    previous = {sig: signal.signal(sig, _raise_interrupted)
+                for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        try:
+            prepared = _prepare(args)
+        except Interrupted:
+            _restore_signals(previous)
+            return _refuse_interrupted(args)
+        if isinstance(prepared, int):
+            return prepared
+        return _check_files(args, *prepared, started=started, previous=previous)
+    finally:
+        _restore_signals(previous)
+
+
+def _restore_signals(previous: dict) -> None:
+    for sig, handler in previous.items():
+        # None: a handler that Python did not install (Blender's), which cannot be put back.
+        signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+
+
+def _prepare(args) -> tuple[list, dict] | int:
+    """The run's (items, copies): (absolute path, path, error row or None) of each file of
+    this shard, and where each file's copies go; or the exit code of a refused run."""
     files, missing = _expand(args.files, args.recursive)
     files = _unique_sorted(files)
     problem = _usage_problem(args)
@@ -489,6 +518,10 @@ def _check(args) -> int:
         if path and not report.is_stream(path):
             with contextlib.suppress(OSError):  # said at the end, when the reports are written
                 write(path, unfinished)
+    return items, copies
+
+
+def _check_files(args, items, copies, *, started, previous) -> int:
     rows: list[dict | None] = [row for _, _, row in items]
     tasks = collections.deque(
         {"index": i, "path": os.path.abspath(path), "display": path, **copies.get(path, {})}
@@ -514,11 +547,6 @@ def _check(args) -> int:
     options = {key: getattr(args, key) for key in (
         "collection", "edge_mode", "empty_mode", "empty_axis", "proxy_sides", "tolerance_scale",
         "marker_type")}
-    # SIGTERM: a scheduler cancelling the job; SIGINT: Ctrl+C, which a Blender binary's own
-    # handler would only note, checking on for hours, and a second Ctrl+C would kill it
-    # before any report is written.
-    previous = {sig: signal.signal(sig, _raise_interrupted)
-                for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         for index, row in enumerate(list(rows)):
             if row is not None:
@@ -531,9 +559,8 @@ def _check(args) -> int:
                     done(i, report.error_row(items[i][1], "not checked: the run was interrupted"))
         table.summary(rows, time.monotonic() - started)
     finally:
-        for sig, handler in previous.items():
-            # None: a handler that Python did not install (Blender's), which cannot be put back.
-            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        # A second Ctrl+C while a report is written then acts as the user's own handler would.
+        _restore_signals(previous)
         # Whatever went wrong above (even printing a row), the finished rows are reported.
         rows = [row if row is not None else report.error_row(
             items[i][1], "not checked: the checker failed") for i, row in enumerate(rows)]
@@ -569,11 +596,30 @@ def _refuse_command_line(argv: list[str], message: str) -> None:
         found, rest = finder.parse_known_args(argv)
     except ValueError:
         return
-    if any(path and path.lower().endswith(".blend") for path in (found.json, found.junit)):
-        return
-    named = [argument for argument in rest if os.path.isfile(argument)]
-    if _report_path_problem(found) is None and _reports_writable(found, named):
+    if _report_path_problem(found) is None and _surely_reports(found, rest):
         _write_reports(found, [report.error_row(REFUSED, f"the run was refused: {message}")])
+
+
+def _refuse_interrupted(args) -> int:
+    """Ctrl+C or SIGTERM before any file was checked (while a large tree was listed): one line
+    and, as for a refused run, the reports as one error row, so that the previous run's are
+    not taken for this one's."""
+    message = "the run was interrupted before it checked any file"
+    report.say(sys.stderr, f"{_prog()}: error: {message}\n")
+    if _surely_reports(args, args.files):
+        _write_reports(args, [report.error_row(UNFINISHED, message)])
+    return 2
+
+
+def _surely_reports(args, arguments: list[str]) -> bool:
+    """Whether --json and --junit can be written without knowing the files checked: neither
+    is a .blend (what a folder gives), nor a file that arguments name, nor both one file."""
+    for path in (args.json, args.junit):
+        if path and any(name.lower().endswith(".blend")
+                        for name in (path, os.path.realpath(path))):
+            return False
+    return _reports_writable(args, [argument for argument in arguments
+                                    if os.path.isfile(argument)])
 
 
 def _reports_writable(args, files) -> bool:

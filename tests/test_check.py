@@ -687,6 +687,37 @@ def test_a_stopped_run_keeps_the_finished_rows_and_reports_the_rest_as_not_check
     assert rows[-1]["error"] == "not checked: the run was interrupted"
 
 
+# A site hook making the checker (not its checker processes) receive a signal while it lists
+# the folder "slow", as a job cancelled while a large tree on a network share is listed.
+SIGNAL_WHILE_LISTING = """\
+import os, sys
+if "--worker" not in sys.argv:
+    scandir = os.scandir
+    def listing(path="."):
+        if os.path.basename(os.fspath(path)) == "slow":
+            os.kill(os.getpid(), {sig})
+        return scandir(path)
+    os.scandir = listing
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "ctrl_c"])
+def test_a_run_stopped_while_listing_its_files_replaces_the_earlier_runs_reports(
+        cli, files, tmp_path, sig):
+    folder, _ = files
+    (tmp_path / "scenes" / "slow").mkdir(parents=True)
+    shutil.copy(folder / "good.blend", tmp_path / "scenes" / "slow" / "a.blend")
+    reports = ["--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml"]
+    assert cli.run(tmp_path / "scenes", "--recursive", *reports).returncode == 0
+    env = _with_site_hook(tmp_path, SIGNAL_WHILE_LISTING.format(sig=int(sig)))
+    result = cli.run(tmp_path / "scenes", "--recursive", *reports, env=env)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "the run was interrupted before it checked any file" in result.stderr
+    rows = _report(tmp_path / "r.json")["files"]
+    assert [(row["path"], row["status"]) for row in rows] == [("(run unfinished)", "error")]
+    assert ET.parse(tmp_path / "r.xml").getroot().get("errors") == "1"
+
+
 def test_a_run_killed_outright_leaves_no_earlier_runs_reports(cli, files, tmp_path):
     """SIGKILL (the OOM killer, a scheduler out of patience) gives no chance to write the
     reports at the end: those of the run before must not stand for this one's."""
