@@ -224,6 +224,23 @@ def test_a_folder_means_every_blend_inside_and_recursive_its_subfolders(cli, fil
     assert set(_rows(_report(tmp_path / "deep.json"))) == {"a.blend", "b.blend"}
 
 
+def test_recursive_follows_links_to_folders_each_once_and_ends_on_a_loop(cli, files,
+                                                                        tmp_path):
+    # A pipeline's tree links in shot folders kept elsewhere: os.walk skipped them unsaid.
+    folder, _ = files
+    top, shot = tmp_path / "top", tmp_path / "elsewhere" / "shot"
+    (top / "sub").mkdir(parents=True)
+    shot.mkdir(parents=True)
+    shutil.copy(folder / "good.blend", top / "a.blend")
+    shutil.copy(folder / "good.blend", shot / "linked.blend")
+    os.symlink(shot, top / "sub" / "shot")
+    os.symlink(top, top / "sub" / "up")  # back up the tree: walked again, it would never end
+    result = cli.run(top, "--recursive", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert [row["path"] for row in _report(tmp_path / "r.json")["files"]] == [
+        str(top / "a.blend"), str(top / "sub" / "shot" / "linked.blend")]
+
+
 def test_scene_without_cones_passes_with_zero_hits_and_a_note(cli, files, tmp_path):
     folder, _ = files
     result = cli.run(folder / "empty.blend", "--json", tmp_path / "r.json")
@@ -670,6 +687,37 @@ def test_a_stopped_run_keeps_the_finished_rows_and_reports_the_rest_as_not_check
     assert rows[-1]["error"] == "not checked: the run was interrupted"
 
 
+# A site hook making the checker (not its checker processes) receive a signal while it lists
+# the folder "slow", as a job cancelled while a large tree on a network share is listed.
+SIGNAL_WHILE_LISTING = """\
+import os, sys
+if "--worker" not in sys.argv:
+    scandir = os.scandir
+    def listing(path="."):
+        if os.path.basename(os.fspath(path)) == "slow":
+            os.kill(os.getpid(), {sig})
+        return scandir(path)
+    os.scandir = listing
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "ctrl_c"])
+def test_a_run_stopped_while_listing_its_files_replaces_the_earlier_runs_reports(
+        cli, files, tmp_path, sig):
+    folder, _ = files
+    (tmp_path / "scenes" / "slow").mkdir(parents=True)
+    shutil.copy(folder / "good.blend", tmp_path / "scenes" / "slow" / "a.blend")
+    reports = ["--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml"]
+    assert cli.run(tmp_path / "scenes", "--recursive", *reports).returncode == 0
+    env = _with_site_hook(tmp_path, SIGNAL_WHILE_LISTING.format(sig=int(sig)))
+    result = cli.run(tmp_path / "scenes", "--recursive", *reports, env=env)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "the run was interrupted before it checked any file" in result.stderr
+    rows = _report(tmp_path / "r.json")["files"]
+    assert [(row["path"], row["status"]) for row in rows] == [("(run unfinished)", "error")]
+    assert ET.parse(tmp_path / "r.xml").getroot().get("errors") == "1"
+
+
 def test_a_run_killed_outright_leaves_no_earlier_runs_reports(cli, files, tmp_path):
     """SIGKILL (the OOM killer, a scheduler out of patience) gives no chance to write the
     reports at the end: those of the run before must not stand for this one's."""
@@ -1027,6 +1075,51 @@ def test_progress_prints_odd_file_names_escaped_one_line_each(cli, files, tmp_pa
     assert "\x1b" not in result.stderr
     assert any("esc\\x1b[31mred.blend: pass" in line for line in progress), progress
     assert any("new\\nline.blend: pass" in line for line in progress), progress
+
+
+def test_line_separators_and_bidi_controls_in_names_are_spelled_out(cli, files, tmp_path):
+    # U+2028 ends a line for splitlines() and log viewers; U+202E shows the rest of the row,
+    # its status too, right to left.
+    folder, _ = files
+    names = ["line\u2028sep.blend", "para\u2029sep.blend", "rlo\u202eeulb.blend",
+             "isolate\u2067x.blend", "b.blend"]
+    for name in names:
+        shutil.copy(folder / "good.blend", tmp_path / name)
+    result = cli.run(tmp_path, "--jobs", "1", "--json", tmp_path / "r.json", "--junit",
+                     tmp_path / "r.xml")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert sorted(_rows(_report(tmp_path / "r.json"))) == sorted(names)  # the JSON as they are
+    spelled = ["line\\u2028sep.blend", "para\\u2029sep.blend", "rlo\\u202eeulb.blend",
+               "isolate\\u2067x.blend", "b.blend"]
+    table = [line.split()[0] for line in result.stdout.splitlines() if ".blend " in line]
+    assert sorted(os.path.basename(path) for path in table) == sorted(spelled), result.stdout
+    progress = [line for line in result.stderr.splitlines() if line.startswith("[")]
+    assert len(progress) == len(names), result.stderr
+    cases = ET.parse(tmp_path / "r.xml").getroot().iter("testcase")
+    assert sorted(os.path.basename(c.get("name")) for c in cases) == sorted(spelled)
+
+
+def test_the_table_aligns_names_of_wide_and_combining_characters(cli, files, tmp_path):
+    import unicodedata
+
+    folder, _ = files
+    # Japanese takes two terminal columns a character, a combining accent (as macOS writes
+    # names) none.
+    for name in ("日本語のシーン.blend", "cafe\u0301.blend", "plain_longer_name.blend"):
+        shutil.copy(folder / "good.blend", tmp_path / name)
+    result = cli.run(tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+    def columns(text):
+        return sum(2 if unicodedata.east_asian_width(c) == "W" else
+                   0 if unicodedata.combining(c) else 1 for c in text)
+
+    rows = [line for line in result.stdout.splitlines() if ".blend " in line]
+    assert len(rows) == 3, result.stdout
+    # Where the cones column ends, in columns: the same on every row, and on the header's.
+    ends = {columns(line[:line.index(" 2 ") + 2]) for line in rows}
+    header = next(line for line in result.stdout.splitlines() if line.startswith("file "))
+    assert ends == {columns(header[:header.index("cones") + 5])}, result.stdout
 
 
 def test_a_folder_that_cannot_be_listed_is_an_error_row(tmp_path, monkeypatch):
