@@ -108,6 +108,8 @@ LOG_LINES, LOG_CHARS = 3, 400
 LOG_TAIL = 1 << 16
 # Seconds a file may take (--timeout): a file that hangs Blender must not stall a run forever.
 DEFAULT_TIMEOUT = 600.0
+# The most sides --proxy-sides takes (see build_parser).
+PROXY_SIDES_MAX = 100_000
 # Seconds a checker process may take to start (import bpy or start Blender, register the
 # add-on) when --timeout is shorter: a process that hangs before taking any file (a site hook
 # on a dead network share) must not stall the run either, but a tiny --timeout bounds a file's
@@ -203,13 +205,15 @@ def _shard(text: str) -> tuple[int, int]:
     return k, n
 
 
-def _positive(kind, *, least=None, finite=False):
-    """A parser of numbers > 0 (>= least when given; finite ones only when finite)."""
+def _positive(kind, *, least=None, most=None, finite=False):
+    """A parser of numbers > 0 (in [least, most] when given; finite ones only when finite)."""
 
     def parse(text):
         value = kind(text)
         if least is not None and not value >= least:
             raise argparse.ArgumentTypeError(f"must be >= {least}, got {text!r}")
+        if most is not None and not value <= most:
+            raise argparse.ArgumentTypeError(f"must be <= {most}, got {text!r}")
         if not value > 0:
             raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
         if finite and not math.isfinite(value):
@@ -277,11 +281,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help="an empty is a ray along its axis or the whole line (default RAY)")
     parser.add_argument("--empty-axis", choices=tuple(AXES), default="Z",
                         help="the empty's local axis (default Z)")
-    # A polygon has 3 sides at least (else every file's check fails on its own); an infinite
-    # tolerance scale has no tolerance to print or report.
-    parser.add_argument("--proxy-sides", type=_positive(int, least=3), default=256, metavar="N",
+    # A polygon has 3 sides at least (else every file's check fails on its own); past some
+    # 10,000 the rounding of the proxy's 32-bit vertices outweighs its faceting (4.9 / N^2 of
+    # the radius), and a billion ran out of memory in every file (a million took 1 GB). An
+    # infinite tolerance scale has no tolerance to print or report.
+    parser.add_argument("--proxy-sides", type=_positive(int, least=3, most=PROXY_SIDES_MAX),
+                        default=256, metavar="N",
                         help="sides of the proxy mesh that spots, cone empties and marked cones "
-                        "are raycast against (default 256)")
+                        f"are raycast against (default 256, at most {PROXY_SIDES_MAX:,})")
     parser.add_argument("--tolerance-scale", type=_positive(float, finite=True), default=1.0,
                         metavar="S", help="multiply the raycast tolerance (default 1)")
     parser.add_argument("--write-expectations", action="store_true",
@@ -1245,20 +1252,22 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
         notes.append(f"its Python was not run ({bpy.app.autoexec_fail_message[:80]})")
     notes += [f"skipped {count} {reason}" for reason, count in sorted(skipped.items())]
     notes += _instances_note(depsgraph, names)
-    row.update(cones=len(cones), lines=sum(len(b) for b in batches), hits=0, raycast_hits=0,
-               grazing=0)
+    row.update(cones=len(cones), lines=sum(len(b) for b in batches))
     counts = {c.obj_name: 0 for c in cones}
     table = None
+    # Each number is set once it is measured: should the raycast fail (out of memory with a
+    # huge --proxy-sides), the error row keeps null, not a 0 that reads as measured.
     if cones and batches:
         table = solve(cones, batches)
+        row["hits"] = len(table)
         per_cone = np.bincount(table.cone, minlength=len(cones))
         counts = {c.obj_name: int(n) for c, n in zip(cones, per_cone, strict=True)}
         results = verify_pairs(cones, batches, depsgraph, hits=table,
                                proxy_sides=options["proxy_sides"],
                                tolerance_scale=options["tolerance_scale"])
         _raycast_summary(row, results)
-        row["hits"] = len(table)
     else:
+        row.update(hits=0, raycast_hits=0, grazing=0)
         notes.insert(0, "nothing to check: " + (
             "no cones in the scene" if not cones else f"no lines {where}"))
     if expected is not None:

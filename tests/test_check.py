@@ -816,11 +816,44 @@ def test_help_and_usage_errors(cli):
     # Refused before any file is checked, with the reason (not one error row per file, nor a
     # traceback from printing an infinite tolerance).
     for flags, reason in ((["--proxy-sides", "2"], "--proxy-sides: must be >= 3"),
+                          (["--proxy-sides", "99999999999"], "--proxy-sides: must be <= 100000"),
                           (["--tolerance-scale", "inf"], "--tolerance-scale: must be finite"),
                           (["--collection", ""], "--collection: must not be empty")):
         refused = cli.run("x.blend", *flags)
         assert refused.returncode == 2 and reason in refused.stderr, refused.stderr
         assert "Traceback" not in refused.stderr and "x.blend" not in refused.stdout
+
+
+# A failure in the raycast (out of memory with 10^11 proxy sides, which --proxy-sides now
+# refuses; here a proxy of 256.5 sides, which only the API still takes) left its error row with
+# hits 0, raycast hits 0 and grazing 0, read as measured.
+FAILING_RAYCAST = """
+import json, os, sys
+sys.path.insert(0, os.getcwd())
+from addon.check import check_file
+options = {"collection": None, "edge_mode": "SEGMENT", "empty_mode": "RAY", "empty_axis": "Z",
+           "tolerance_scale": 1.0, "marker_type": "EMPTY"}
+rows = [check_file("sample_scenes/stage.blend", {**options, "proxy_sides": sides})
+        for sides in (256, 256.5)]
+print("ROWS" + json.dumps(rows))
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def test_a_check_that_fails_midway_reports_null_for_what_it_did_not_measure(cli, tmp_path):
+    script = tmp_path / "failing_raycast.py"
+    script.write_text(FAILING_RAYCAST)
+    done = cli.run_script(str(script))
+    rows = json.loads(done.stdout.split("ROWS", 1)[1].splitlines()[0])
+    good, failed = rows
+    assert good["status"] == "pass" and good["hits"] > 0 and good["raycast_hits"] > 0
+    assert failed["status"] == "error" and "checker failed" in failed["error"], failed
+    # Counted and solved before the raycast failed: those numbers stand.
+    assert (failed["cones"], failed["lines"], failed["hits"]) == (
+        good["cones"], good["lines"], good["hits"])
+    assert failed["raycast_hits"] is None and failed["grazing"] is None
+    assert failed["max_deviation"] is None and failed["tolerance"] is None
 
 
 def test_a_number_option_given_no_number_says_which_number_it_wants(cli):
