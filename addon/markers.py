@@ -91,7 +91,7 @@ def ensure_collection(scene, name):
     collection = scene_collection(scene, name)
     if collection is None:
         collection = bpy.data.collections.get(stored_name(name))
-        if (collection is None or collection.library is not None
+        if (collection is None or not _editable(collection)
                 or any(_in_scene(collection, other.collection) for other in bpy.data.scenes)):
             collection = bpy.data.collections.new(stored_name(name))  # NAME.001 if taken
         scene.collection.children.link(collection)
@@ -105,7 +105,7 @@ def scene_collection(scene, name):
     name, else one that ensure_collection made here while another scene held the name (Blender
     named it NAME.001, cutting NAME if the suffix did not fit its name limit)."""
     name = stored_name(name)
-    mine = [c for c in _tree(scene.collection) if c.library is None]
+    mine = [c for c in _tree(scene.collection) if _editable(c)]
     for collection in mine:
         if collection.name == name:
             return collection
@@ -117,6 +117,13 @@ def scene_collection(scene, name):
                                       and len(collection.name.encode("utf-8")) == limit))):
             return collection
     return None
+
+
+def _editable(collection):
+    """Whether objects can be linked into collection: not into a linked one, nor into a library
+    override (Blender refuses both; a scene's override named "Cone Hits" made the run fail with a
+    traceback after making its first marker, left in no collection)."""
+    return collection.library is None and collection.override_library is None
 
 
 def _tree(parent):

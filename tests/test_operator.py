@@ -380,6 +380,40 @@ def test_a_collection_unlinked_from_every_scene_is_taken_back():
     assert [c.name for c in bpy.data.collections] == ["Cone Hits"] and len(tagged(hits)) == 2
 
 
+@pytest.mark.parametrize("kind", ["linked", "override"])
+def test_a_linked_or_overridden_collection_of_the_name_is_left_alone(kind, tmp_path):
+    # Blender links no object into either: a scene's override named "Cone Hits" failed the run
+    # with a traceback, after making a marker it left in no collection.
+    held = scenes.add_empty("Held")
+    library_collection = bpy.data.collections.new("Cone Hits")
+    scenes.move_to_collection(held, library_collection)
+    library = str(tmp_path / "library.blend")
+    bpy.data.libraries.write(library, {library_collection})
+    scenes.reset()
+    with bpy.data.libraries.load(library, link=True) as (_source, target):
+        target.collections = ["Cone Hits"]
+    theirs = target.collections[0]
+    bpy.context.scene.collection.children.link(theirs)
+    if kind == "override":
+        theirs = theirs.override_hierarchy_create(bpy.context.scene, bpy.context.view_layer)
+        assert theirs.override_library is not None and theirs.library is None
+    assert theirs in bpy.context.scene.collection.children.values()
+    cone = scenes.add_cone()
+    rail = scenes.add_edges("Rail", [(-3, 0, 0)], [(3, 0, 0)])
+    for marker_type in ("EMPTY", "VERTICES", "EMPTY"):
+        scenes.select(cone, rail)
+        assert bpy.ops.object.cone_intersect(marker_type=marker_type) == {"FINISHED"}
+        mine = scene_collection(bpy.context.scene, "Cone Hits")
+        assert mine not in (None, theirs) and mine.library is None
+        assert mine.override_library is None
+        assert len(tagged(mine)) == (1 if marker_type == "VERTICES" else 2)
+    # No marker outside it, and the other collection holds only what it held.
+    assert all(m.users_collection == (mine,) for m in bpy.data.objects if m.get("cone_hits_marker"))
+    assert [o.name for o in theirs.objects] == ["Held"]
+    assert bpy.ops.object.cone_hits_clear() == {"FINISHED"}
+    assert tagged(mine) == [] and [o.name for o in theirs.objects] == ["Held"]
+
+
 @pytest.mark.parametrize("taken", ["renamed collection", "user object"])
 def test_markers_whose_names_are_taken_are_refilled_without_renaming(taken):
     # With their names held by the markers of a renamed collection, or by a user's object,
