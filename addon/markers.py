@@ -158,9 +158,15 @@ def unseen_reason(collection, view_layer):
     return "hidden in the viewport"
 
 
+def _local(obj):
+    return obj.library is None and obj.override_library is None
+
+
 def tagged(collection):
-    """The add-on's markers in collection."""
-    return [obj for obj in collection.objects if is_marker(obj)]
+    """The add-on's markers in collection that this file holds: one linked from a library (or
+    its override) is the library's, and Blender keeps no change to it. Refilled in place, a
+    linked marker sat on the new hit until the file was saved, then on the library's again."""
+    return [obj for obj in collection.objects if is_marker(obj) and _local(obj)]
 
 
 def strays(scene):
@@ -168,7 +174,7 @@ def strays(scene):
     them to the deleted collection's parents) and those in no collection at all
     (bpy.data.collections.remove()). Markers made before collections had ids are never strays."""
     live = {collection.get(COLLECTION_ID) for collection in bpy.data.collections}
-    found = [obj for obj in bpy.data.objects if is_marker(obj) and obj.library is None
+    found = [obj for obj in bpy.data.objects if is_marker(obj) and _local(obj)
              and obj.get(MADE_IN) is not None and obj.get(MADE_IN) not in live]
     if not found:
         return []

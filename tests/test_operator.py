@@ -414,6 +414,39 @@ def test_a_linked_or_overridden_collection_of_the_name_is_left_alone(kind, tmp_p
     assert tagged(mine) == [] and [o.name for o in theirs.objects] == ["Held"]
 
 
+def test_markers_linked_from_a_library_are_the_librarys_and_left_as_they_are(tmp_path):
+    # Blender saves no change to linked data: refilled in place, a linked marker sat on the new
+    # hit until the file was saved and reopened, then on the library's hit again.
+    cone = scenes.add_cone()
+    scenes.select(cone, scenes.add_edges("Rail", [(-3, 0, 0)], [(3, 0, 0)]))
+    bpy.ops.object.cone_intersect()
+    library = str(tmp_path / "library.blend")
+    bpy.data.libraries.write(library, set(scenes.markers()))
+    scenes.reset()
+    with bpy.data.libraries.load(library, link=True) as (_source, target):
+        target.objects = ["Hit Cone x Rail 0", "Hit Cone x Rail 1"]
+    hits = bpy.data.collections.new("Cone Hits")
+    bpy.context.scene.collection.children.link(hits)
+    for linked in target.objects:
+        hits.objects.link(linked)
+    theirs = {o.name_full: tuple(o.location) for o in target.objects}
+    cone = scenes.add_cone()
+    rail = scenes.add_edges("Rail", [(-3, 0.2, 0)], [(3, 0.2, 0)])
+    scenes.select(cone, rail)
+    want = analytic(cone, rail)[0]
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    path = str(tmp_path / "shot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    hits = bpy.data.collections["Cone Hits"]
+    mine = [o for o in hits.objects if o.library is None]
+    gaps = np.linalg.norm(marker_points(mine)[:, None] - want[None], axis=2)
+    assert len(mine) == len(want) == 2 and gaps.min(axis=1).max() < 1e-6
+    assert {o.name_full: tuple(o.location) for o in hits.objects if o.library} == theirs
+    assert bpy.ops.object.cone_hits_clear() == {"FINISHED"}
+    assert {o.name_full for o in hits.objects} == set(theirs)
+
+
 @pytest.mark.parametrize("taken", ["renamed collection", "user object"])
 def test_markers_whose_names_are_taken_are_refilled_without_renaming(taken):
     # With their names held by the markers of a renamed collection, or by a user's object,
