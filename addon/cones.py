@@ -21,8 +21,9 @@ from .conefit import MAX_VERTICES, BadCone, NotACone, fit_cone
 from .lines import is_marker, is_placeholder, vertices_and_edges
 from .solver import Cone
 
-__all__ = ("DRAWN_TYPES", "BadCone", "NotACone", "SceneCone", "mesh_arrays", "not_lines",
-           "read_cone", "selection_sources", "split_selection", "type_name", "world_parts")
+__all__ = ("DRAWN_TYPES", "METRES", "BadCone", "NotACone", "SceneCone", "Units", "length_text",
+           "mesh_arrays", "not_lines", "read_cone", "selection_sources", "split_selection",
+           "type_name", "units_of", "world_parts")
 
 # A spot this close to a half-space (spot_size 180°) has no acute cone.
 FLAT_SPOT = 1e-6
@@ -41,31 +42,76 @@ class SceneCone:
     summary: str  # what the panel shows
     # The object itself, for whatever needs more than its numbers (the raycast of its mesh).
     obj: object = field(default=None, repr=False, compare=False)
+    # The scene's length units the summary is in (Units, from units_of()).
+    units: object = field(default=None, repr=False, compare=False)
 
 
 def _degrees(angle):
     return f"{math.degrees(angle):.2f}".rstrip("0").rstrip(".") + "°"
 
 
-def _metres(value):
-    return f"{value:.4g} m"
+@dataclass(frozen=True)
+class Units:
+    """A scene's length display settings (Scene.unit_settings), read once: the status shows
+    lengths as Blender's own fields do. In metres, a scene in centimetres (Unit Scale 0.01)
+    read "height 2 m" beside Dimensions of 2 cm, and an imperial one beside feet."""
+
+    system: str = "METRIC"
+    scale: float = 1.0
+    length_unit: str = "METERS"
+    separate: bool = False
+
+
+METRES = Units()
+# Blender's fixed length units: their size in metres and how its fields write them.
+_LENGTH_UNITS = {
+    "KILOMETERS": (1e3, " km"), "METERS": (1.0, " m"), "CENTIMETERS": (1e-2, " cm"),
+    "MILLIMETERS": (1e-3, " mm"), "MICROMETERS": (1e-6, " µm"), "MILES": (1609.344, " mi"),
+    "FEET": (0.3048, "'"), "INCHES": (0.0254, '"'), "THOU": (2.54e-5, " thou"),
+}
+
+
+def units_of(scene):
+    """The Units of scene (METRES for None)."""
+    if scene is None:
+        return METRES
+    settings = scene.unit_settings
+    return Units(settings.system, settings.scale_length, settings.length_unit,
+                 settings.use_separate)
+
+
+def length_text(value, units=METRES):
+    """value (Blender units) as the scene's length fields show it: no unit with Unit System
+    None (nor Unit Scale, which Blender then ignores), else scaled, in the scene's length unit,
+    or the one Blender picks for it (Adaptive, Separate Units)."""
+    if units.system == "NONE":
+        return f"{value:.4g}"
+    scaled = value * units.scale
+    size, symbol = _LENGTH_UNITS.get(units.length_unit, (None, None))
+    if size is None or units.separate:
+        import bpy
+
+        return bpy.utils.units.to_string(units.system, "LENGTH", scaled, precision=4,
+                                         split_unit=units.separate)
+    return f"{scaled / size:.4g}{symbol}"
 
 
 def _half_angle(cone):
     return f"half-angle {_degrees(cone.angle)}"
 
 
-def _extent(cone):
+def _extent(cone, units):
     if not math.isfinite(cone.height):
         return "infinite"
     if cone.h_min > 0.0:
-        return f"heights {_metres(cone.h_min)} to {_metres(cone.height)} from the apex"
-    return f"height {_metres(cone.height)}"
+        return (f"heights {length_text(cone.h_min, units)} to {length_text(cone.height, units)} "
+                "from the apex")
+    return f"height {length_text(cone.height, units)}"
 
 
-def _describe(label, cone, sides=None):
+def _describe(label, cone, sides, units):
     parts = [f"{sides} sides"] if sides else []
-    parts += [_half_angle(cone), _extent(cone)]
+    parts += [_half_angle(cone), _extent(cone, units)]
     if math.isfinite(cone.height) or cone.h_min > 0.0:
         parts.append("closed" if cone.capped else "open")
     return f"{label}: " + ", ".join(parts)
@@ -93,7 +139,9 @@ def world_parts(scene_cone) -> list[str]:
     world = SimpleNamespace(height=cone.height * along, h_min=cone.h_min * along,
                             angle=math.atan(math.tan(cone.angle) * across / along))
     parts = []
-    for local, seen in ((_half_angle(cone), _half_angle(world)), (_extent(cone), _extent(world))):
+    units = scene_cone.units or METRES
+    for local, seen in ((_half_angle(cone), _half_angle(world)),
+                        (_extent(cone, units), _extent(world, units))):
         if seen != local:
             parts.append(f"world {seen}")
     return parts
@@ -160,8 +208,7 @@ def _arrays(mesh):
 def _mesh_cone(obj, depsgraph):
     fit = fit_cone(*mesh_arrays(obj, depsgraph))
     cone = Cone(fit.vertex, fit.axis, fit.angle, fit.height, fit.h_min, fit.capped)
-    label = "mesh frustum" if fit.h_min > 0.0 else "mesh cone"
-    return cone, fit.sides, fit.radius, _describe(label, cone, fit.sides)
+    return cone, fit.sides, fit.radius, "mesh frustum" if fit.h_min > 0.0 else "mesh cone"
 
 
 def _spot_cone(obj):
@@ -172,7 +219,7 @@ def _spot_cone(obj):
     height = length if length > 0.0 else math.inf
     cone = Cone((0.0, 0.0, 0.0), (0.0, 0.0, -1.0), half, height)
     radius = height * math.tan(half) if length > 0.0 else None
-    return cone, None, radius, _describe("spot cone", cone)
+    return cone, None, radius, "spot cone"
 
 
 def _empty_cone(obj):
@@ -180,7 +227,7 @@ def _empty_cone(obj):
     if size <= 0.0:
         raise BadCone("cone empty of size 0")
     cone = Cone.from_apex_base((0.0, 2 * size, 0.0), (0.0, 0.0, 0.0), size)
-    return cone, None, size, _describe("cone empty", cone)
+    return cone, None, size, "cone empty"
 
 
 def _marked_cone(settings):
@@ -191,7 +238,7 @@ def _marked_cone(settings):
     except ValueError as exc:
         raise BadCone(f"marked cone: {exc}") from exc
     radius = height * math.tan(cone.angle) if math.isfinite(height) else None
-    return cone, None, radius, _describe("marked cone", cone)
+    return cone, None, radius, "marked cone"
 
 
 # Objects drawn as lines that are no line source (only mesh edges and empties are): the checker
@@ -217,20 +264,23 @@ def type_name(obj):
 
 
 def read_cone(obj, depsgraph=None) -> SceneCone:
-    """The cone an object stands for, or NotACone(reason)."""
+    """The cone an object stands for, or NotACone(reason); its summary in the length units of
+    the depsgraph's scene (metres without one)."""
     settings = getattr(obj, "cone_hits", None)
     if settings is not None and settings.is_cone:
-        source, (cone, sides, radius, summary) = "MARKED", _marked_cone(settings)
+        source, (cone, sides, radius, label) = "MARKED", _marked_cone(settings)
     elif obj.type == "MESH":
-        source, (cone, sides, radius, summary) = "MESH", _mesh_cone(obj, depsgraph)
+        source, (cone, sides, radius, label) = "MESH", _mesh_cone(obj, depsgraph)
     elif obj.type == "LIGHT" and obj.data.type == "SPOT":
-        source, (cone, sides, radius, summary) = "SPOT", _spot_cone(obj)
+        source, (cone, sides, radius, label) = "SPOT", _spot_cone(obj)
     elif obj.type == "EMPTY" and obj.empty_display_type == "CONE":
-        source, (cone, sides, radius, summary) = "EMPTY", _empty_cone(obj)
+        source, (cone, sides, radius, label) = "EMPTY", _empty_cone(obj)
     else:
         kind = type_name(obj)
         raise NotACone(f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}")
-    return SceneCone(obj.name_full, source, cone, _matrix(obj), sides, radius, summary, obj)
+    units = units_of(depsgraph.scene if depsgraph is not None else None)
+    return SceneCone(obj.name_full, source, cone, _matrix(obj), sides, radius,
+                     _describe(label, cone, sides, units), obj, units)
 
 
 def selection_sources(context):

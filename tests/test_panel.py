@@ -110,6 +110,38 @@ def test_status_line_says_what_a_scaled_cone_is_in_the_world(scene):
     assert status(spot) == "spot cone: half-angle 20°, infinite, world half-angle 36.05°"
 
 
+# (system, unit scale, length unit, separate units) -> a cone scaled by 3's height and world
+# height as Blender's own length fields show them.
+UNIT_SETTINGS = {
+    ("METRIC", 0.01, "CENTIMETERS", False): ("2 cm", "6 cm"),
+    ("METRIC", 0.01, "METERS", False): ("0.02 m", "0.06 m"),
+    ("METRIC", 0.01, "ADAPTIVE", False): ("2 cm", "6 cm"),
+    ("METRIC", 1000.0, "KILOMETERS", False): ("2 km", "6 km"),
+    ("IMPERIAL", 1.0, "FEET", False): ("6.562'", "19.69'"),
+    ("IMPERIAL", 1.0, "INCHES", False): ('78.74"', '236.2"'),
+    ("IMPERIAL", 1.0, "FEET", True): ("6' 6.74\"", "19' 8.2\""),
+    ("NONE", 0.01, "ADAPTIVE", False): ("2", "6"),
+}
+
+
+@pytest.mark.parametrize(("units", "lengths"), UNIT_SETTINGS.items(), ids=str)
+def test_status_line_gives_lengths_in_the_scenes_units(scene, units, lengths):
+    # In metres whatever the scene: a scene in centimetres (Unit Scale 0.01) read "height 2 m"
+    # beside Dimensions of 2 cm, and so did Mark as Cone's report.
+    settings = bpy.context.scene.unit_settings
+    settings.system, settings.scale_length = units[:2]
+    settings.length_unit, settings.use_separate = units[2:]
+    cone = scenes.add_cone(scale=(3, 3, 3))
+    height, world = lengths
+    want = f"mesh cone: 32 sides, half-angle 26.57°, height {height}, closed"
+    assert status_text(cone, bpy.context.evaluated_depsgraph_get()) == (
+        f"{want}, world height {world}")
+    scenes.select(cone)
+    assert bpy.ops.object.cone_hits_mark() == {"FINISHED"}
+    assert status_text(cone, bpy.context.evaluated_depsgraph_get()).startswith(
+        f"marked cone: half-angle 26.57°, height {height}, closed")
+
+
 def test_status_line_never_raises_on_any_object_type(scene):
     camera = scenes.link(bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera")))
     curve = scenes.link(bpy.data.objects.new("Curve", bpy.data.curves.new("Curve", "CURVE")))
