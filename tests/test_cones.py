@@ -118,6 +118,34 @@ def test_spot_length_setting_makes_it_finite():
     assert found.radius == pytest.approx(5.0 * math.tan(math.radians(20)))
 
 
+def _stated_degrees(text, before):
+    """The angle in degrees that text states after `before`."""
+    return float(text.split(before, 1)[1].split("°", 1)[0])
+
+
+def test_angles_are_stated_never_as_a_round_0_90_or_180_they_are_not():
+    # Rounded to two places, a needle cone read "half-angle 0°", a spot of 179.999° (a cone
+    # still) "half-angle 90°", and a flat one of 179.9999° "spot size 180°".
+    bpy.ops.mesh.primitive_cone_add(radius1=1e-3, depth=100.0)
+    needle = read_cone(bpy.context.active_object, depsgraph())
+    stated = _stated_degrees(needle.summary, "half-angle ")
+    assert stated == pytest.approx(math.degrees(needle.cone.angle), rel=0.01) and stated > 0
+    for size in (179.99, 179.999, 179.9999):
+        spot = scenes.add_spot(spot_size=math.radians(size))
+        try:
+            stated = _stated_degrees(read_cone(spot, depsgraph()).summary, "half-angle ")
+            assert stated == pytest.approx(spot.data.spot_size * 90 / math.pi, abs=1e-3)
+            assert stated < 90.0
+        except BadCone as exc:
+            assert size == 179.9999
+            stated = _stated_degrees(str(exc), "spot size ")
+            assert stated == pytest.approx(math.degrees(spot.data.spot_size), abs=1e-4)
+            assert stated < 180.0
+    # Blender's 180°, whose 32-bit spot size is a hair over it, is no more than that.
+    with pytest.raises(BadCone, match=r"\(spot size 180°\)$"):
+        read_cone(scenes.add_spot("Flat", spot_size=math.pi), depsgraph())
+
+
 def test_flat_spot_is_a_bad_cone():
     spot = scenes.add_spot(spot_size=math.pi)
     with pytest.raises(BadCone, match="not an acute cone"):
