@@ -21,9 +21,9 @@ from .conefit import MAX_VERTICES, BadCone, NotACone, fit_cone
 from .lines import is_marker, is_placeholder, vertices_and_edges
 from .solver import Cone
 
-__all__ = ("DRAWN_TYPES", "METRES", "BadCone", "NotACone", "SceneCone", "Units", "length_text",
-           "mesh_arrays", "not_lines", "read_cone", "selection_sources", "split_selection",
-           "type_name", "units_of", "world_parts")
+__all__ = ("DRAWN_TYPES", "METRES", "BadCone", "NotACone", "SceneCone", "Units", "degrees_text",
+           "length_text", "mesh_arrays", "not_lines", "read_cone", "selection_sources",
+           "split_selection", "type_name", "units_of", "world_parts")
 
 # A spot this close to a half-space (spot_size 180°) has no acute cone.
 FLAT_SPOT = 1e-6
@@ -46,7 +46,7 @@ class SceneCone:
     units: object = field(default=None, repr=False, compare=False)
 
 
-def _degrees(angle):
+def degrees_text(angle):
     """An angle in degrees to two places, and never a round 0°, 90° or 180° it is not: a needle
     cone of half-angle 0.00057° read "half-angle 0°", a spot of size 179.999° (a cone still)
     "half-angle 90°", which no cone has, and one of 179.9999° "spot size 180°"."""
@@ -112,7 +112,7 @@ def length_text(value, units=METRES):
 
 
 def _half_angle(cone):
-    return f"half-angle {_degrees(cone.angle)}"
+    return f"half-angle {degrees_text(cone.angle)}"
 
 
 def _extent(cone, units):
@@ -229,7 +229,7 @@ def _mesh_cone(obj, depsgraph):
 def _spot_cone(obj):
     half = obj.data.spot_size / 2
     if half >= math.pi / 2 - FLAT_SPOT:
-        raise BadCone(f"not an acute cone (spot size {_degrees(obj.data.spot_size)})")
+        raise BadCone(f"not an acute cone (spot size {degrees_text(obj.data.spot_size)})")
     length = obj.cone_hits.spot_length if hasattr(obj, "cone_hits") else 0.0
     height = length if length > 0.0 else math.inf
     cone = Cone((0.0, 0.0, 0.0), (0.0, 0.0, -1.0), half, height)

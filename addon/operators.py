@@ -16,7 +16,14 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from . import markers
-from .cones import NotACone, not_lines, read_cone, selection_sources, split_selection
+from .cones import (
+    NotACone,
+    degrees_text,
+    not_lines,
+    read_cone,
+    selection_sources,
+    split_selection,
+)
 from .lines import INSTANCES_SKIPPED, is_collection_instance, placed_by, read_lines
 from .properties import DEFAULT_COLLECTION, EMPTY_DISPLAY_TYPES, SharedOptions
 from .solve import merge, solve
@@ -240,6 +247,17 @@ of a mesh cone, a spot's or a cone empty's cone) and turn the override on, to ed
                         f"{obj.name} holds no cone to mark from ({exc}); its marked cone is kept")
             return {"CANCELLED"}
         cone = found.cone
+        # The settings' half-angle has limits (a field to type in), and the fit of a needle
+        # cone is finer than its minimum: it was stored clamped, 10 times as wide as the mesh,
+        # with a report of the mesh's angle.
+        limits = settings.bl_rna.properties["angle"]
+        if not limits.hard_min <= cone.angle <= limits.hard_max:
+            settings.is_cone = was_marked
+            self.report({"ERROR"}, f"{obj.name}'s half-angle {degrees_text(cone.angle)} is "
+                        f"outside what a marked cone holds ({degrees_text(limits.hard_min)} to "
+                        f"{degrees_text(limits.hard_max)}); "
+                        + ("its marked cone is kept" if was_marked else "nothing was marked"))
+            return {"CANCELLED"}
         settings.apex = cone.vertex
         settings.axis = cone.axis
         settings.angle = cone.angle

@@ -686,6 +686,28 @@ def test_mark_as_cone_on_a_marked_non_cone_says_its_mark_is_kept():
     assert plain.cone_hits.is_cone and plain.cone_hits.angle == pytest.approx(0.5)
 
 
+def test_mark_as_cone_refuses_a_half_angle_the_settings_cannot_hold():
+    # The settings' half-angle has a minimum: a needle cone's fit was stored clamped to it, a
+    # marked cone 10 times as wide as the mesh, with a report giving the mesh's angle.
+    bpy.ops.mesh.primitive_cone_add(radius1=1e-4, depth=1000.0)
+    needle = bpy.context.active_object
+    fitted = read_cone(needle, bpy.context.evaluated_depsgraph_get()).cone.angle
+    minimum = needle.cone_hits.bl_rna.properties["angle"].hard_min
+    assert fitted < minimum
+    untouched = {name: getattr(needle.cone_hits, name) for name in ("angle", "is_cone")}
+    scenes.select(needle)
+    with pytest.raises(RuntimeError, match=r"Cone's half-angle .* is outside what a marked cone "
+                       r"holds \(.* to .*\); nothing was marked$"):
+        bpy.ops.object.cone_hits_mark()
+    assert {name: getattr(needle.cone_hits, name) for name in untouched} == untouched
+    found = read_cone(needle, bpy.context.evaluated_depsgraph_get())
+    assert (found.source, found.cone.angle) == ("MESH", fitted)
+    needle.cone_hits.is_cone = True
+    with pytest.raises(RuntimeError, match=r"its marked cone is kept$"):
+        bpy.ops.object.cone_hits_mark()
+    assert needle.cone_hits.is_cone
+
+
 def test_edit_mode_runs_leave_edit_mode_on_and_no_data_behind():
     # In edit mode the operators add and delete one throwaway data-block so that Blender's
     # edit-mode undo step also restores the markers (the UI test undoes it for real).
