@@ -91,7 +91,7 @@ def ensure_collection(scene, name):
     collection = scene_collection(scene, name)
     if collection is None:
         collection = bpy.data.collections.get(stored_name(name))
-        if (collection is None or collection.library is not None
+        if (collection is None or not _editable(collection)
                 or any(_in_scene(collection, other.collection) for other in bpy.data.scenes)):
             collection = bpy.data.collections.new(stored_name(name))  # NAME.001 if taken
         scene.collection.children.link(collection)
@@ -105,7 +105,7 @@ def scene_collection(scene, name):
     name, else one that ensure_collection made here while another scene held the name (Blender
     named it NAME.001, cutting NAME if the suffix did not fit its name limit)."""
     name = stored_name(name)
-    mine = [c for c in _tree(scene.collection) if c.library is None]
+    mine = [c for c in _tree(scene.collection) if _editable(c)]
     for collection in mine:
         if collection.name == name:
             return collection
@@ -117,6 +117,13 @@ def scene_collection(scene, name):
                                       and len(collection.name.encode("utf-8")) == limit))):
             return collection
     return None
+
+
+def _editable(collection):
+    """Whether objects can be linked into collection: not into a linked one, nor into a library
+    override (Blender refuses both; a scene's override named "Cone Hits" made the run fail with a
+    traceback after making its first marker, left in no collection)."""
+    return collection.library is None and collection.override_library is None
 
 
 def _tree(parent):
@@ -151,9 +158,15 @@ def unseen_reason(collection, view_layer):
     return "hidden in the viewport"
 
 
+def _local(obj):
+    return obj.library is None and obj.override_library is None
+
+
 def tagged(collection):
-    """The add-on's markers in collection."""
-    return [obj for obj in collection.objects if is_marker(obj)]
+    """The add-on's markers in collection that this file holds: one linked from a library (or
+    its override) is the library's, and Blender keeps no change to it. Refilled in place, a
+    linked marker sat on the new hit until the file was saved, then on the library's again."""
+    return [obj for obj in collection.objects if is_marker(obj) and _local(obj)]
 
 
 def strays(scene):
@@ -161,7 +174,7 @@ def strays(scene):
     them to the deleted collection's parents) and those in no collection at all
     (bpy.data.collections.remove()). Markers made before collections had ids are never strays."""
     live = {collection.get(COLLECTION_ID) for collection in bpy.data.collections}
-    found = [obj for obj in bpy.data.objects if is_marker(obj) and obj.library is None
+    found = [obj for obj in bpy.data.objects if is_marker(obj) and _local(obj)
              and obj.get(MADE_IN) is not None and obj.get(MADE_IN) not in live]
     if not found:
         return []

@@ -380,6 +380,73 @@ def test_a_collection_unlinked_from_every_scene_is_taken_back():
     assert [c.name for c in bpy.data.collections] == ["Cone Hits"] and len(tagged(hits)) == 2
 
 
+@pytest.mark.parametrize("kind", ["linked", "override"])
+def test_a_linked_or_overridden_collection_of_the_name_is_left_alone(kind, tmp_path):
+    # Blender links no object into either: a scene's override named "Cone Hits" failed the run
+    # with a traceback, after making a marker it left in no collection.
+    held = scenes.add_empty("Held")
+    library_collection = bpy.data.collections.new("Cone Hits")
+    scenes.move_to_collection(held, library_collection)
+    library = str(tmp_path / "library.blend")
+    bpy.data.libraries.write(library, {library_collection})
+    scenes.reset()
+    with bpy.data.libraries.load(library, link=True) as (_source, target):
+        target.collections = ["Cone Hits"]
+    theirs = target.collections[0]
+    bpy.context.scene.collection.children.link(theirs)
+    if kind == "override":
+        theirs = theirs.override_hierarchy_create(bpy.context.scene, bpy.context.view_layer)
+        assert theirs.override_library is not None and theirs.library is None
+    assert theirs in bpy.context.scene.collection.children.values()
+    cone = scenes.add_cone()
+    rail = scenes.add_edges("Rail", [(-3, 0, 0)], [(3, 0, 0)])
+    for marker_type in ("EMPTY", "VERTICES", "EMPTY"):
+        scenes.select(cone, rail)
+        assert bpy.ops.object.cone_intersect(marker_type=marker_type) == {"FINISHED"}
+        mine = scene_collection(bpy.context.scene, "Cone Hits")
+        assert mine not in (None, theirs) and mine.library is None
+        assert mine.override_library is None
+        assert len(tagged(mine)) == (1 if marker_type == "VERTICES" else 2)
+    # No marker outside it, and the other collection holds only what it held.
+    assert all(m.users_collection == (mine,) for m in bpy.data.objects if m.get("cone_hits_marker"))
+    assert [o.name for o in theirs.objects] == ["Held"]
+    assert bpy.ops.object.cone_hits_clear() == {"FINISHED"}
+    assert tagged(mine) == [] and [o.name for o in theirs.objects] == ["Held"]
+
+
+def test_markers_linked_from_a_library_are_the_librarys_and_left_as_they_are(tmp_path):
+    # Blender saves no change to linked data: refilled in place, a linked marker sat on the new
+    # hit until the file was saved and reopened, then on the library's hit again.
+    cone = scenes.add_cone()
+    scenes.select(cone, scenes.add_edges("Rail", [(-3, 0, 0)], [(3, 0, 0)]))
+    bpy.ops.object.cone_intersect()
+    library = str(tmp_path / "library.blend")
+    bpy.data.libraries.write(library, set(scenes.markers()))
+    scenes.reset()
+    with bpy.data.libraries.load(library, link=True) as (_source, target):
+        target.objects = ["Hit Cone x Rail 0", "Hit Cone x Rail 1"]
+    hits = bpy.data.collections.new("Cone Hits")
+    bpy.context.scene.collection.children.link(hits)
+    for linked in target.objects:
+        hits.objects.link(linked)
+    theirs = {o.name_full: tuple(o.location) for o in target.objects}
+    cone = scenes.add_cone()
+    rail = scenes.add_edges("Rail", [(-3, 0.2, 0)], [(3, 0.2, 0)])
+    scenes.select(cone, rail)
+    want = analytic(cone, rail)[0]
+    assert bpy.ops.object.cone_intersect() == {"FINISHED"}
+    path = str(tmp_path / "shot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    hits = bpy.data.collections["Cone Hits"]
+    mine = [o for o in hits.objects if o.library is None]
+    gaps = np.linalg.norm(marker_points(mine)[:, None] - want[None], axis=2)
+    assert len(mine) == len(want) == 2 and gaps.min(axis=1).max() < 1e-6
+    assert {o.name_full: tuple(o.location) for o in hits.objects if o.library} == theirs
+    assert bpy.ops.object.cone_hits_clear() == {"FINISHED"}
+    assert {o.name_full for o in hits.objects} == set(theirs)
+
+
 @pytest.mark.parametrize("taken", ["renamed collection", "user object"])
 def test_markers_whose_names_are_taken_are_refilled_without_renaming(taken):
     # With their names held by the markers of a renamed collection, or by a user's object,
@@ -618,6 +685,28 @@ def test_mark_as_cone_on_a_marked_non_cone_says_its_mark_is_kept():
                                            r"its marked cone is kept"):
         bpy.ops.object.cone_hits_mark()
     assert plain.cone_hits.is_cone and plain.cone_hits.angle == pytest.approx(0.5)
+
+
+def test_mark_as_cone_refuses_a_half_angle_the_settings_cannot_hold():
+    # The settings' half-angle has a minimum: a needle cone's fit was stored clamped to it, a
+    # marked cone 10 times as wide as the mesh, with a report giving the mesh's angle.
+    bpy.ops.mesh.primitive_cone_add(radius1=1e-4, depth=1000.0)
+    needle = bpy.context.active_object
+    fitted = read_cone(needle, bpy.context.evaluated_depsgraph_get()).cone.angle
+    minimum = needle.cone_hits.bl_rna.properties["angle"].hard_min
+    assert fitted < minimum
+    untouched = {name: getattr(needle.cone_hits, name) for name in ("angle", "is_cone")}
+    scenes.select(needle)
+    with pytest.raises(RuntimeError, match=r"Cone's half-angle .* is outside what a marked cone "
+                       r"holds \(.* to .*\); nothing was marked$"):
+        bpy.ops.object.cone_hits_mark()
+    assert {name: getattr(needle.cone_hits, name) for name in untouched} == untouched
+    found = read_cone(needle, bpy.context.evaluated_depsgraph_get())
+    assert (found.source, found.cone.angle) == ("MESH", fitted)
+    needle.cone_hits.is_cone = True
+    with pytest.raises(RuntimeError, match=r"its marked cone is kept$"):
+        bpy.ops.object.cone_hits_mark()
+    assert needle.cone_hits.is_cone
 
 
 def test_edit_mode_runs_leave_edit_mode_on_and_no_data_behind():
