@@ -100,7 +100,7 @@ def length_text(value, units=METRES):
     None (nor Unit Scale, which Blender then ignores), else scaled, in the scene's length unit,
     or the one Blender picks for it (Adaptive, Separate Units)."""
     if units.system == "NONE":
-        return f"{value:.4g}"
+        return _figures(value)
     scaled = value * units.scale
     size, symbol = _LENGTH_UNITS.get(units.length_unit, (None, None))
     if size is None or units.separate:
@@ -108,7 +108,15 @@ def length_text(value, units=METRES):
 
         return bpy.utils.units.to_string(units.system, "LENGTH", scaled, precision=4,
                                          split_unit=units.separate)
-    return f"{scaled / size:.4g}{symbol}"
+    return _figures(scaled / size) + symbol
+
+
+def _figures(value):
+    """Four significant figures, as Blender's fields write lengths: "12346", not "1.235e+04"
+    (a cone 10 km tall read "height 1e+04 m"); exponents only where a field's digits run out."""
+    if 1e4 <= abs(value) < 1e9:
+        return f"{value:.0f}"
+    return f"{value:.4g}"
 
 
 def _half_angle(cone):

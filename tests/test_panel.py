@@ -9,6 +9,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import addon  # noqa: E402
+from addon.cones import length_text  # noqa: E402
 from addon.lines import MARKER_TAG  # noqa: E402
 from addon.panel import VIEW3D_PT_cone_hits, status_lines, status_text  # noqa: E402
 from tests import scenes  # noqa: E402
@@ -140,6 +141,14 @@ def test_status_line_gives_lengths_in_the_scenes_units(scene, units, lengths):
     assert bpy.ops.object.cone_hits_mark() == {"FINISHED"}
     assert status_text(cone, bpy.context.evaluated_depsgraph_get()).startswith(
         f"marked cone: half-angle 26.57°, height {height}, closed")
+
+
+@pytest.mark.parametrize(("value", "text"), [
+    (2.0, "2 m"), (0.12345, "0.1235 m"), (1e4, "10000 m"), (12345.678, "12346 m"),
+    (-98765.4, "-98765 m"), (1.5e-5, "1.5e-05 m"), (2e9, "2e+09 m")])
+def test_lengths_are_written_without_an_exponent_where_a_field_has_the_digits(value, text):
+    # A cone 10 km tall read "height 1e+04 m", which no field of Blender's writes.
+    assert length_text(value) == text
 
 
 def test_status_line_never_raises_on_any_object_type(scene):
