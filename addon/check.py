@@ -1240,6 +1240,7 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
     if len(bpy.data.scenes) > 1:
         # Only the scene the file opens in is checked: say which, so that a wrong one is seen.
         notes.append(f"checked only the active scene {scene.name!r} of {len(bpy.data.scenes)}")
+    notes += _background_note(scene)
     if len(scene.view_layers) > 1:
         # Likewise its view layer (the one it was saved in), which decides what is excluded.
         notes.append(f"checked only the view layer {bpy.context.view_layer.name!r} of "
@@ -1284,6 +1285,23 @@ def _check_scene(bpy, row, options, markers_path, expectations_path, path):
                    marker_type=options["marker_type"])
     if unreadable is not None:
         raise unreadable
+
+
+def _background_note(scene) -> list[str]:
+    """The note on the objects of the scene's background set (and its set's set), if any: the
+    viewport shows them, but like the operator (which cannot select them) the checker does not
+    read them, and a beam there crossing a cone read "pass" without a word."""
+    sets, seen = [], {scene.name_full}
+    while scene.background_set is not None and scene.background_set.name_full not in seen:
+        scene = scene.background_set
+        seen.add(scene.name_full)
+        sets.append(scene)
+    count = sum(len(s.objects) for s in sets)
+    if not count:
+        return []
+    names = ", ".join(repr(s.name_full) for s in sets)
+    return [f"not checked: {count} object{'s' if count != 1 else ''} of the background "
+            f"set{'s' if len(sets) > 1 else ''} {names}"]
 
 
 def _instances_note(depsgraph, enabled: set[str]) -> list[str]:

@@ -1458,6 +1458,13 @@ def test_a_file_with_several_scenes_names_the_one_checked(cli, tricky):
     assert "pass (checked only the active scene 'Layout' of 2)" in result.stdout
 
 
+def test_objects_of_a_background_set_are_named_as_not_checked(cli, tricky):
+    # The viewport shows the set's beam crossing the cone; the pass said nothing of it.
+    result = cli.run(tricky / "background_set.blend")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "not checked: 1 object of the background set 'Env'" in result.stdout, result.stdout
+
+
 def test_no_lines_in_a_collection_out_of_the_view_layer_says_so(cli, tricky):
     # "no lines in the scene" sent the user looking for lines that are there, in a collection
     # the view layer checked excludes.

@@ -31,6 +31,8 @@ Each builds on make_files.scene_with_cones (good.blend's scene: expectations {"C
   are noted); and "Dots", a plane at x = 100 (4 edges that miss) whose Geometry Nodes output
   its mesh and a point per vertex. Expected as good.blend.
 - two_scenes.blend: good.blend's scene "Layout", active, and an empty scene "Edit".
+- background_set.blend: good.blend's scene, "Shot", whose background set is a scene "Env"
+  holding "Set Beam", an edge across the cone (which the checker does not read).
 - two_layers.blend: good.blend's scene with a second view layer "Lookdev", active, which
   excludes "Beams" (the first is still called "ViewLayer", as in a new file). Expected
   {"Cone": 2, "Spot": 0}: the pointer's hits.
@@ -198,6 +200,18 @@ def two_scenes(out):
     scenes.save(os.path.join(out, "two_scenes.blend"), EXPECTED)
 
 
+def background_set(out):
+    layout = scene_with_cones()
+    layout.name = "Shot"
+    env = bpy.data.scenes.new("Env")
+    # A beam across the cone that the viewport shows in "Shot", through its background set.
+    beam = scenes.add_edges("Set Beam", [(-3, 0, 0.2)], [(3, 0, 0.2)])
+    layout.collection.objects.unlink(beam)
+    env.collection.objects.link(beam)
+    layout.background_set = env
+    scenes.save(os.path.join(out, "background_set.blend"), EXPECTED)
+
+
 def two_layers(out):
     scene = scene_with_cones()
     lookdev = scene.view_layers.new("Lookdev")
@@ -305,7 +319,8 @@ def unseen_cones(out):
 
 def main(out):
     os.makedirs(out, exist_ok=True)
-    for build in (disabled, depended_on, instanced, instancers, drawn, two_scenes, two_layers,
+    for build in (disabled, depended_on, instanced, instancers, drawn, two_scenes, background_set,
+                  two_layers,
                   name_clash, linked_set, missing_library, object_gone, nested, unseen_cones):
         build(out)
 
