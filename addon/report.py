@@ -104,6 +104,13 @@ def read_json(path: str) -> list[dict]:
         problem = _row_problem(row)
         if problem:
             raise ValueError(f"{path}: {problem}: {row!r:.200}")
+    # Every report has its summary, which counts its rows: {"files": []} alone (any JSON with
+    # an empty list of that name) merged as a report of no files, and a hand-edited status
+    # would merge unlike what the report's own summary says.
+    counted = summary(rows)
+    if report.get("summary") != counted:
+        raise ValueError(f"{path}: its 'summary' {report.get('summary')!r:.200} is not that of "
+                         f"its files {counted}")
     return rows
 
 

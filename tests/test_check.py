@@ -465,11 +465,38 @@ def _plain_row(path, **changes):
     return {**row, **changes}
 
 
+def _report_text(rows):
+    """A report's JSON as write_json writes it: its rows and their summary."""
+    from addon import report
+
+    return json.dumps({"files": rows, "summary": report.summary(rows)})
+
+
+def test_merge_refuses_a_report_without_its_summary_or_with_another(tmp_path):
+    # {"files": []}, any JSON with an empty list of that name, merged as a report of no files;
+    # a status edited by hand merged unlike the report's own summary.
+    from addon import check
+
+    good = tmp_path / "good.json"
+    good.write_text(_report_text([_plain_row("a.blend")]))
+    empty, edited = tmp_path / "empty.json", tmp_path / "edited.json"
+    empty.write_text('{"files": []}')
+    edited.write_text(json.dumps({"files": [_plain_row("b.blend", status="error")],
+                                  "summary": {"files": 1, "passed": 1, "failed": 0,
+                                              "errors": 0}}))
+    assert check.main(["merge", str(good), str(empty), str(edited), "--json",
+                       str(tmp_path / "m.json")]) == 2
+    rows = _report(tmp_path / "m.json")["files"]
+    assert [row["path"] for row in rows] == ["a.blend", str(empty), str(edited)]
+    for row in rows[1:]:
+        assert "not a readable check report" in row["error"] and "summary" in row["error"]
+
+
 def test_merge_takes_a_malformed_report_as_one_error_row(tmp_path):
     from addon import check
 
     good = tmp_path / "good.json"
-    good.write_text(json.dumps({"files": [_plain_row("a.blend")]}))
+    good.write_text(_report_text([_plain_row("a.blend")]))
     malformed = {
         "not_a_row": "[5]",
         "no_path": json.dumps([_plain_row(None)]),
@@ -502,7 +529,7 @@ def test_merge_counts_a_file_in_overlapping_reports_once(tmp_path):
     refused = _plain_row(check.REFUSED, status="error", error="the run was refused: x")
     parts = {"p1": [a, b, refused], "p2": [b, c, refused], "p3": [failed_a]}
     for name, rows in parts.items():
-        (tmp_path / f"{name}.json").write_text(json.dumps({"files": rows}))
+        (tmp_path / f"{name}.json").write_text(_report_text(rows))
     reports = [str(tmp_path / f"{name}.json") for name in parts]
     assert check.main(["merge", *reports, reports[0], "--json", str(tmp_path / "m.json")]) == 2
     merged = _report(tmp_path / "m.json")
@@ -524,7 +551,7 @@ def test_merge_lists_the_files_as_one_run_does(tmp_path):
              "part-3": [names[2]]}
     for name, paths in parts.items():
         (tmp_path / f"{name}.json").write_text(
-            json.dumps({"files": [_plain_row(path) for path in paths]}))
+            _report_text([_plain_row(path) for path in paths]))
     reports = [str(tmp_path / f"{name}.json") for name in parts]
     broken = tmp_path / "part-0.json"
     broken.write_text("{")
