@@ -633,7 +633,7 @@ def test_more_jobs_than_the_open_files_limit_allows_check_with_fewer_processes(
 
 
 def test_sample_scenes_pass():
-    """The README's main job: the checker over sample_scenes/ (written by bpy 4.5)."""
+    """The README's main job: the checker over sample_scenes/ (written by Blender 3.4)."""
     cli = _invocation("python")
     result = cli.run("sample_scenes")
     assert result.returncode == 0, result.stdout + result.stderr
