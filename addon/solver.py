@@ -87,9 +87,10 @@ _E_D = 4.0 * _EPS  # error of a unit direction's frame coordinates: a few ulps
 # tangent line built with sin/cos and a rotation) without reaching real near-degenerate geometry.
 _SAFETY = 32.0
 # Rows per chunk: large enough that numpy's per-call overhead is small against the work, small
-# enough that the temporaries stay in the L2 cache and the workspace is bounded (~10 MB)
-# whatever the number of lines. (Threads over chunks were measured too: with ~300 short numpy
-# calls per chunk they contend for the GIL and gained nothing on this 2-core machine.)
+# enough that the temporaries stay in the L2 cache and the workspace is bounded (some 20 MB at
+# most: the exact tiers' pool holds up to a chunk of rows) whatever the number of lines.
+# (Threads over chunks were measured too: with ~300 short numpy calls per chunk they contend
+# for the GIL and gained nothing on this 2-core machine.)
 _CHUNK = 16384
 
 
