@@ -108,7 +108,7 @@ class ConeHitsObjectSettings(bpy.types.PropertyGroup):
 
 MERGE_DESCRIPTION = (
     "Hits of the same cone closer than this (chained) become one marker at their mean, which "
-    "keeps the t, kind and index of the group's first hit (0: off)"
+    "keeps the t, kind, source and index of the group's first hit (0: off)"
 )
 class SharedOptions:
     """The options the operator and the sidebar share, as a mixin of both classes: one

@@ -89,8 +89,9 @@ _SAFETY = 32.0
 # Rows per chunk: large enough that numpy's per-call overhead is small against the work, small
 # enough that the temporaries stay in the L2 cache and the workspace is bounded (some 20 MB at
 # most: the exact tiers' pool holds up to a chunk of rows) whatever the number of lines.
-# (Threads over chunks were measured too: with ~300 short numpy calls per chunk they contend
-# for the GIL and gained nothing on this 2-core machine.)
+# (Threads over chunks were measured too: with some ninety short numpy calls per chunk in the
+# lean tier, 150 in the exact ones, they contend for the GIL, and two were slower than one on
+# this 2-core machine.)
 _CHUNK = 16384
 
 

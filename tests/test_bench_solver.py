@@ -21,8 +21,11 @@ def test_quick_bench_prints_every_row_and_the_memory_table(capsys):
         assert f"{n:,} lines, through the apex" in out
 
 
-def test_the_workspace_of_intersect_does_not_grow_with_the_number_of_lines():
+def test_the_workspace_of_intersect_is_bounded_whatever_the_number_of_lines():
     # Generic rays (the lean tier) and rays through the apex (all left to the exact tiers).
+    # The exact tiers run on the rows pooled across chunks, their temporaries in proportion
+    # to the pool (some 0.8 MB per million generic rays) until it holds a chunk's worth: tenfold
+    # the lines may add up to 1 MB, no more.
     for cone, to_apex in ((bench_solver.INFINITE, False), (bench_solver.CAPPED_CONE, True)):
         work = []
         for n in (40_000, 400_000):
