@@ -114,9 +114,11 @@ def length_text(value, units=METRES):
 def _figures(value):
     """Four significant figures, as Blender's fields write lengths: "12346", not "1.235e+04"
     (a cone 10 km tall read "height 1e+04 m"); exponents only where a field's digits run out."""
-    if 1e4 <= abs(value) < 1e9:
+    text = f"{value:.4g}"
+    # Tested on the text, not the value: 9999.7 rounds up to "1e+04" too.
+    if "e+" in text and abs(value) < 1e9:
         return f"{value:.0f}"
-    return f"{value:.4g}"
+    return text
 
 
 def _half_angle(cone):

@@ -145,7 +145,8 @@ def test_status_line_gives_lengths_in_the_scenes_units(scene, units, lengths):
 
 @pytest.mark.parametrize(("value", "text"), [
     (2.0, "2 m"), (0.12345, "0.1235 m"), (1e4, "10000 m"), (12345.678, "12346 m"),
-    (-98765.4, "-98765 m"), (1.5e-5, "1.5e-05 m"), (2e9, "2e+09 m")])
+    (-98765.4, "-98765 m"), (1.5e-5, "1.5e-05 m"), (2e9, "2e+09 m"), (9999.7, "10000 m"),
+    (-9999.7, "-10000 m")])
 def test_lengths_are_written_without_an_exponent_where_a_field_has_the_digits(value, text):
     # A cone 10 km tall read "height 1e+04 m", which no field of Blender's writes.
     assert length_text(value) == text
