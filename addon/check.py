@@ -383,10 +383,11 @@ def _expand(arguments: list[str], recursive: bool) -> tuple[list[str], list[dict
             for folder, subfolders, names in os.walk(argument, onerror=lambda exc: _error(
                     errors, exc.filename, f"folder cannot be read ({exc.strerror})"),
                     followlinks=True):
-                if _identity(folder) in listed:
+                identity = _identity(folder)
+                if identity in listed:
                     subfolders.clear()
                     continue
-                listed.add(_identity(folder))
+                listed.add(identity)
                 subfolders.sort()
                 # Any case (SCENE.BLEND from a Windows share), but not the .blend1 backups.
                 for name in sorted(n for n in names if n.lower().endswith(".blend")):
@@ -693,11 +694,12 @@ def _identity(path: str):
     """Which file path names, to compare paths by: its (st_dev, st_ino) when it exists, so that
     all names of one file (hard links, symbolic links) are one; else the path with its
     symbolic links resolved, where a new file would be made."""
-    real = os.path.realpath(path)
+    # stat() follows the links itself: realpath() takes a stat per component of the path,
+    # round trips that made listing a deep tree on a network share several times slower.
     try:
-        info = os.stat(real)
+        info = os.stat(path)
     except OSError:
-        return real
+        return os.path.realpath(path)
     return info.st_dev, info.st_ino
 
 

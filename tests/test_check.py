@@ -1176,6 +1176,30 @@ def test_a_folder_that_cannot_be_listed_is_an_error_row(tmp_path, monkeypatch):
         (str(tmp_path / "locked"), "folder cannot be read (Permission denied)")]
 
 
+def test_a_recursive_listing_stats_each_folder_and_file_once(tmp_path, monkeypatch):
+    # On a network share each stat is a round trip: each folder's path resolved component by
+    # component (realpath), twice, made a deep tree's listing several times slower.
+    from addon import check
+
+    deep = tmp_path.joinpath(*"abcdefgh")
+    deep.mkdir(parents=True)
+    (deep / "x.blend").write_bytes(b"")
+    stats = []
+
+    def counting(real):
+        def call(path, *args, **kwargs):
+            stats.append(path)
+            return real(path, *args, **kwargs)
+        return call
+
+    for name in ("stat", "lstat"):
+        monkeypatch.setattr(os, name, counting(getattr(os, name)))
+    files, errors = check._expand([str(tmp_path)], recursive=True)
+    assert files == [str(deep / "x.blend")] and errors == []
+    # Once each: the argument (a folder?), the folders (tmp_path and its 8), the file.
+    assert len(stats) <= 1 + 9 + 1, stats
+
+
 def test_the_reports_are_written_even_when_printing_fails(tmp_path, monkeypatch):
     from addon import check, report
 
