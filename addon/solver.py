@@ -103,19 +103,25 @@ class Kind(IntEnum):
     INVALID = 4  #: zero direction, non-finite origin or direction; NaN, reversed or empty t-range
 
 
-def _floats(value, name: str) -> np.ndarray:
+def _floats(value, name: str, *, bools: bool = True) -> np.ndarray:
     """value as float64, refusing what numpy would turn into numbers silently: a string ("1.5",
     ["0", "0", "1"]), None (NaN, which made every row INVALID instead of an error) and complex
-    values (whose imaginary part it drops with a warning)."""
+    values (whose imaginary part it drops with a warning), also among other numbers in a list
+    ([0, None], which numpy holds as objects); and bools, where bools is False."""
     if value is None or isinstance(value, (str, bytes)):
         raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}")
     try:
         arr = np.asarray(value)
-        if arr.dtype.kind in "USc":
+        if (arr.dtype.kind not in ("biufO" if bools else "iufO")
+                or (arr.dtype.kind == "O" and not all(map(_real, arr.flat)))):
             raise TypeError(arr.dtype)
         return arr.astype(np.float64, copy=False)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}") from exc
+
+
+def _real(item) -> bool:
+    return not (item is None or isinstance(item, (str, bytes, complex, np.complexfloating)))
 
 
 def _vector(value, name: str) -> np.ndarray:
@@ -134,9 +140,7 @@ def _vector(value, name: str) -> np.ndarray:
 def _number(value, name: str) -> float:
     # A bool is refused: Cone(vertex, axis, angle, height, True) meant capped, not h_min = 1.
     try:
-        if isinstance(value, (bool, np.bool_)):
-            raise ValueError(value)
-        arr = _floats(value, name)
+        arr = _floats(value, name, bools=False)
         if arr.size != 1:
             raise ValueError(arr.shape)
     except ValueError as exc:

@@ -634,7 +634,10 @@ def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
     ({"angle": True}, "angle"), ({"height": "2"}, "height"), ({"height": True}, "height"),
     ({"h_min": True}, "h_min"), ({"vertex": np.array([1j, 0, 0])}, "vertex"),
     ({"axis": ("0", "0", "1")}, "axis"), ({"capped": "no"}, "capped"),
-    ({"capped": None}, "capped"), ({"capped": 2}, "capped"), ({"capped": 0.5}, "capped")])
+    ({"capped": None}, "capped"), ({"capped": 2}, "capped"), ({"capped": 0.5}, "capped"),
+    ({"angle": np.array(True)}, "angle"), ({"h_min": [True]}, "h_min"),
+    ({"height": np.datetime64(2, "s")}, "height"),
+    ({"axis": np.array([0, "0", 1], dtype=object)}, "axis")])
 def test_cone_parameters_that_are_not_numbers_or_flags_raise(kwargs, name):
     args = {"vertex": (0, 0, 0), "axis": (0, 0, 1), "angle": 0.5, "height": 2.0} | kwargs
     with pytest.raises(ValueError, match=name):
@@ -653,7 +656,10 @@ def test_capped_takes_any_truth_value_that_is_one(capped):
     ((-3, 0, 1), np.array([1 + 0j, 0, 0]), 0.0, 1.0, "directions"),
     (("-3", "0", "1"), (1, 0, 0), 0.0, 1.0, "origins"), ((-3, 0, 1), (1, 0, 0), None, 1.0, "t_min"),
     ((-3, 0, 1), (1, 0, 0), 0.0, None, "t_max"), ((-3, 0, 1), (1, 0, 0), "0", 1.0, "t_min"),
-    ((-3, 0, 1), (1, 0, 0), 0.0, np.complex128(1), "t_max")])
+    ((-3, 0, 1), (1, 0, 0), 0.0, np.complex128(1), "t_max"),
+    ([(-3, 0, 1), (-3, 0, 1)], (1, 0, 0), [0.0, None], 1.0, "t_min"),
+    ((-3, None, 1), (1, 0, 0), 0.0, 1.0, "origins"),
+    (np.array([-3, "0", 1], dtype=object), (1, 0, 0), 0.0, 1.0, "origins")])
 def test_lines_and_ranges_that_are_not_numbers_raise(origins, directions, t_min, t_max, name):
     cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
     with warnings.catch_warnings():
