@@ -31,40 +31,6 @@ FLAT_SPOT = 1e-6
 SINGULAR = 1e-9
 
 
-@dataclass
-class SceneCone:
-    obj_name: str  # Object.name_full: a linked object may have a local one's name
-    source: str  # 'MESH' | 'SPOT' | 'EMPTY' | 'MARKED'
-    cone: Cone  # in the object's local space
-    matrix_world: np.ndarray  # (4, 4) float64
-    sides: int | None  # polygon sides of a mesh cone; None for analytic cones
-    radius: float | None  # local base radius; None when infinite
-    summary: str  # what the panel shows
-    # The object itself, for whatever needs more than its numbers (the raycast of its mesh).
-    obj: object = field(default=None, repr=False, compare=False)
-    # The scene's length units the summary is in (Units, from units_of()).
-    units: object = field(default=None, repr=False, compare=False)
-
-
-def degrees_text(angle):
-    """An angle in degrees to two places, and never a round 0°, 90° or 180° it is not: a needle
-    cone of half-angle 0.00057° read "half-angle 0°", a spot of size 179.999° (a cone still)
-    "half-angle 90°", which no cone has, and one of 179.9999° "spot size 180°"."""
-    degrees = math.degrees(angle)
-    if 0.0 < degrees < 0.005:
-        return f"{degrees:.2g}°"
-    places = 2
-    # Only from below: a 180° spot's 32-bit spot size is 180.000005°, which Blender shows as 180°.
-    while places < 12 and _rounds_up_to_a_right_angle(degrees, places):
-        places += 1
-    return f"{degrees:.{places}f}".rstrip("0").rstrip(".") + "°"
-
-
-def _rounds_up_to_a_right_angle(degrees, places):
-    rounded = float(f"{degrees:.{places}f}")
-    return rounded in {90.0, 180.0} and degrees < rounded
-
-
 @dataclass(frozen=True)
 class Units:
     """A scene's length display settings (Scene.unit_settings), read once: the status shows
@@ -78,6 +44,42 @@ class Units:
 
 
 METRES = Units()
+
+
+@dataclass
+class SceneCone:
+    obj_name: str  # Object.name_full: a linked object may have a local one's name
+    source: str  # 'MESH' | 'SPOT' | 'EMPTY' | 'MARKED'
+    cone: Cone  # in the object's local space
+    matrix_world: np.ndarray  # (4, 4) float64
+    sides: int | None  # polygon sides of a mesh cone; None for analytic cones
+    radius: float | None  # local base radius; None when infinite
+    summary: str  # what the panel shows
+    # The object itself, for whatever needs more than its numbers (the raycast of its mesh).
+    obj: object = field(default=None, repr=False, compare=False)
+    # The scene's length units the summary is in (from units_of()).
+    units: Units = field(default=METRES, repr=False, compare=False)
+
+
+def degrees_text(angle):
+    """An angle in degrees to two places, and never a round 0°, 90° or 180° it is not: a needle
+    cone of half-angle 0.00057° read "half-angle 0°", a spot of size 179.999° (a cone still)
+    "half-angle 90°", which no cone has, and one of 179.9999° "spot size 180°"."""
+    degrees = math.degrees(angle)
+    if 0.0 < abs(degrees) < 0.005:
+        return f"{degrees:.2g}°"
+    places = 2
+    # Only from below: a 180° spot's 32-bit spot size is 180.000005°, which Blender shows as 180°.
+    while places < 12 and _rounds_up_to_a_right_angle(degrees, places):
+        places += 1
+    return f"{degrees:.{places}f}".rstrip("0").rstrip(".") + "°"
+
+
+def _rounds_up_to_a_right_angle(degrees, places):
+    rounded = float(f"{degrees:.{places}f}")
+    return rounded in {90.0, 180.0} and degrees < rounded
+
+
 # Blender's fixed length units: their size in metres and how its fields write them.
 _LENGTH_UNITS = {
     "KILOMETERS": (1e3, " km"), "METERS": (1.0, " m"), "CENTIMETERS": (1e-2, " cm"),
@@ -164,7 +166,7 @@ def world_parts(scene_cone) -> list[str]:
     world = SimpleNamespace(height=cone.height * along, h_min=cone.h_min * along,
                             angle=math.atan(math.tan(cone.angle) * across / along))
     parts = []
-    units = scene_cone.units or METRES
+    units = scene_cone.units
     for local, seen in ((_half_angle(cone), _half_angle(world)),
                         (_extent(cone, units), _extent(world, units))):
         if seen != local:

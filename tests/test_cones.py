@@ -10,7 +10,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from addon.cones import BadCone, NotACone, read_cone  # noqa: E402
+from addon.cones import BadCone, NotACone, degrees_text, read_cone  # noqa: E402
 from tests import scenes  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("scene")  # registered add-on, fresh scene: conftest.py
@@ -144,6 +144,14 @@ def test_angles_are_stated_never_as_a_round_0_90_or_180_they_are_not():
     # Blender's 180°, whose 32-bit spot size is a hair over it, is no more than that.
     with pytest.raises(BadCone, match=r"\(spot size 180°\)$"):
         read_cone(scenes.add_spot("Flat", spot_size=math.pi), depsgraph())
+
+
+@pytest.mark.parametrize(("angle", "text"), [
+    (math.atan(0.5), "26.57°"), (0.0, "0°"), (1e-5, "0.00057°"), (-1e-5, "-0.00057°"),
+    (math.pi / 2 - 1e-6, "89.9999°"), (-math.radians(30), "-30°")])
+def test_degrees_text_keeps_the_digits_of_small_angles_of_either_sign(angle, text):
+    # A negative hair of an angle (a rotation, were one ever stated) read "-°".
+    assert degrees_text(angle) == text
 
 
 def test_flat_spot_is_a_bad_cone():

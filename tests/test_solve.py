@@ -250,7 +250,7 @@ def test_a_merged_hit_keeps_its_first_hits_t_kind_and_index():
     pytest.importorskip("bpy")
     from addon.properties import MERGE_DESCRIPTION
 
-    assert "t, kind and index of the group's first hit" in MERGE_DESCRIPTION
+    assert "t, kind, source and index of the group's first hit" in MERGE_DESCRIPTION
 
 
 def _single_linkage(points, cone, distance):

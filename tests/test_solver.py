@@ -625,7 +625,7 @@ def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
         Cone(**args)
 
 
-# Found by the session-9 hunt: numpy and float() turn strings, None, complex values and bools
+# Numpy and float() turn strings, None, complex values and bools
 # into numbers without a word: angle="0.5" was taken, t_min=None made every row INVALID, a
 # complex origin lost its imaginary part with only a warning, Cone(v, a, angle, 2.0, True) (capped
 # meant) made a frustum with h_min = 1, and capped="no" made a closed cone.
@@ -684,7 +684,7 @@ def test_radii_both_zero_are_no_cone_rather_than_a_cylinder():
             call()
 
 
-# Found by the session-9 hunt: the attributes were writable, and the solver works from what
+# Writable attributes would go stale: the solver works from what
 # the constructor derived from them (slope, bounding sphere, frame): after cone.height = 10 a
 # line across it at h = 5 crossed in the lean tier, and the tangent beside it, left to the exact
 # tiers and their stale bounding sphere, came back NONE; cone.angle = 1.0 changed nothing.
