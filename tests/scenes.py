@@ -31,6 +31,18 @@ def link(obj):
     return obj
 
 
+def linked_back(collection, library):
+    """collection written to the .blend file library, the scene reset, and the collection
+    linked from there into the new scene: Blender's linked data, as an asset library gives."""
+    name = collection.name
+    bpy.data.libraries.write(library, {collection})
+    reset()
+    with bpy.data.libraries.load(library, link=True) as (_source, target):
+        target.collections = [name]
+    bpy.context.scene.collection.children.link(target.collections[0])
+    return target.collections[0]
+
+
 def add_cone(name="Cone", *, vertices=32, radius1=1.0, radius2=0.0, depth=2.0, fill="NGON",
              location=(0, 0, 0), rotation=(0, 0, 0), scale=(1, 1, 1), apply=False):
     """Add › Mesh › Cone with these options; apply=True bakes the transform (Ctrl+A)."""

@@ -387,13 +387,7 @@ def test_a_linked_or_overridden_collection_of_the_name_is_left_alone(kind, tmp_p
     held = scenes.add_empty("Held")
     library_collection = bpy.data.collections.new("Cone Hits")
     scenes.move_to_collection(held, library_collection)
-    library = str(tmp_path / "library.blend")
-    bpy.data.libraries.write(library, {library_collection})
-    scenes.reset()
-    with bpy.data.libraries.load(library, link=True) as (_source, target):
-        target.collections = ["Cone Hits"]
-    theirs = target.collections[0]
-    bpy.context.scene.collection.children.link(theirs)
+    theirs = scenes.linked_back(library_collection, str(tmp_path / "library.blend"))
     if kind == "override":
         theirs = theirs.override_hierarchy_create(bpy.context.scene, bpy.context.view_layer)
         assert theirs.override_library is not None and theirs.library is None
@@ -785,13 +779,8 @@ def test_a_cone_marked_on_a_library_override_is_still_marked_after_saving_and_re
     cone = scenes.add_cone("Library Cone")
     collection = bpy.data.collections.new("Library")
     scenes.move_to_collection(cone, collection)
-    library = str(tmp_path / "library.blend")
-    bpy.data.libraries.write(library, {collection})
-    scenes.reset()
-    with bpy.data.libraries.load(library, link=True) as (_source, target):
-        target.collections = ["Library"]
-    bpy.context.scene.collection.children.link(target.collections[0])
-    target.collections[0].override_hierarchy_create(bpy.context.scene, bpy.context.view_layer)
+    linked = scenes.linked_back(collection, str(tmp_path / "library.blend"))
+    linked.override_hierarchy_create(bpy.context.scene, bpy.context.view_layer)
     override = bpy.data.objects["Library Cone", None]
     assert override.override_library is not None
     scenes.select(override)
