@@ -531,11 +531,7 @@ def _prepare(args) -> tuple[list, dict] | int:
 
 def _check_files(args, items, copies, *, started, previous) -> int:
     rows: list[dict | None] = [row for _, _, row in items]
-    tasks = collections.deque(
-        {"index": i, "path": os.path.abspath(path), "display": path, **copies.get(path, {})}
-        for i, (_, path, row) in enumerate(items) if row is None)
-    table = report.Table([path for _, path, _ in items], sys.stdout)
-    printed = finished = 0
+    table, printed, finished = None, 0, 0
 
     def done(index, row):
         nonlocal printed, finished
@@ -548,7 +544,7 @@ def _check_files(args, items, copies, *, started, previous) -> int:
             report.say(sys.stderr, f"[{finished}/{len(rows)} {time.monotonic() - started:.0f} s] "
                        f"{report.printable_name(row['path'], path=True)}: {row['status']}\n")
         # Rows in the order of the file list, each as soon as those before it are done.
-        while printed < len(rows) and rows[printed] is not None:
+        while table is not None and printed < len(rows) and rows[printed] is not None:
             table.row(rows[printed])
             printed += 1
 
@@ -556,16 +552,24 @@ def _check_files(args, items, copies, *, started, previous) -> int:
         "collection", "edge_mode", "empty_mode", "empty_axis", "proxy_sides", "tolerance_scale",
         "marker_type")}
     try:
-        for index, row in enumerate(list(rows)):
-            if row is not None:
-                done(index, row)
+        # All of it under the one handler of a stop, the table's header too (a Ctrl+C while
+        # it printed ended in a traceback).
         try:
+            tasks = collections.deque(
+                {"index": i, "path": os.path.abspath(path), "display": path,
+                 **copies.get(path, {})}
+                for i, (_, path, row) in enumerate(items) if row is None)
+            table = report.Table([path for _, path, _ in items], sys.stdout)
+            for index, row in enumerate(list(rows)):
+                if row is not None:
+                    done(index, row)
             _Pool(options, args.jobs, args.isolate, args.timeout).run(tasks, done)
         except (Interrupted, KeyboardInterrupt):
             for i, row in enumerate(rows):
                 if row is None:
                     done(i, report.error_row(items[i][1], "not checked: the run was interrupted"))
-        table.summary(rows, time.monotonic() - started)
+        if table is not None:
+            table.summary(rows, time.monotonic() - started)
     finally:
         # A second Ctrl+C while a report is written then acts as the user's own handler would.
         _restore_signals(previous)

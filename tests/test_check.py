@@ -745,6 +745,39 @@ def test_a_run_stopped_while_listing_its_files_replaces_the_earlier_runs_reports
     assert ET.parse(tmp_path / "r.xml").getroot().get("errors") == "1"
 
 
+# The same, the signal coming as the table's header is printed: between the listing and the
+# first file, where a stop ended in a traceback and left the placeholder reports.
+SIGNAL_AT_THE_HEADER = """\
+import os, sys
+if "--worker" not in sys.argv:
+    class Stopping:
+        def __init__(self, stream):
+            self._stream = stream
+        def write(self, text):
+            if text.startswith("file "):
+                os.kill(os.getpid(), {sig})
+            return self._stream.write(text)
+        def __getattr__(self, name):
+            return getattr(self._stream, name)
+    sys.stdout = Stopping(sys.stdout)
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "ctrl_c"])
+def test_a_run_stopped_as_its_table_begins_reports_its_files_as_not_checked(
+        cli, files, tmp_path, sig):
+    folder, _ = files
+    reports = ["--json", tmp_path / "r.json", "--junit", tmp_path / "r.xml"]
+    env = _with_site_hook(tmp_path, SIGNAL_AT_THE_HEADER.format(sig=int(sig)))
+    result = cli.run(folder / "good.blend", *reports, env=env)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "Traceback" not in result.stderr, result.stderr
+    rows = _report(tmp_path / "r.json")["files"]
+    assert [(row["status"], row["error"]) for row in rows] == [
+        ("error", "not checked: the run was interrupted")]
+    assert ET.parse(tmp_path / "r.xml").getroot().get("errors") == "1"
+
+
 def test_a_run_killed_outright_leaves_no_earlier_runs_reports(cli, files, tmp_path):
     """SIGKILL (the OOM killer, a scheduler out of patience) gives no chance to write the
     reports at the end: those of the run before must not stand for this one's."""
