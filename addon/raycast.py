@@ -59,9 +59,10 @@ the true cone's t and the inner cone's t. The tolerance of each hit is therefore
 issue names, but exact for caps (no gap: tolerance 0 there), rims and steep lines -- plus
 float32 noise, times tolerance_scale, reported in world units. The noise is 16 + n / (2 pi
 sin(theta)) float32 ulps of the mesh's size (the 32-bit ray-triangle test loses accuracy on long
-thin faces, and a side face is that much longer than wide), plus, for a mesh cone, how far its
-vertices lie from the fitted cone (fit_residual: the fit accepts an apex off the axis within
-its tolerance, and near the apex the gap is no margin), over |cos(incidence)| from the
+thin faces, and a side face is that much longer than wide; a hit on a thinner face, as a
+frustum's with an edge on its small ring, has that face's face_noise), plus, for a mesh cone,
+how far its vertices lie from the fitted cone (fit_residual: the fit accepts an apex off the
+axis within its tolerance, and near the apex the gap is no margin), over |cos(incidence)| from the
 raycast's face normal (a height over the face, so that much along the line; the polygon's
 crossing may lie at either end of [t_true, t_inner], so the gap does not cover it).
 A line is "grazing" -- compared with neither side, counted in PairResult.grazing -- when the
@@ -90,7 +91,13 @@ polygon's faces, known to their noise, may be crossed anywhere along the line or
 while a line that gets deeper passes below every face by more than its noise and crosses it.
 Everything else must agree: equal counts are paired in order and each pair must be within its
 tolerance; unequal counts are matched nearest-first within tolerance and the rest are unmatched
-on their side.
+on their side -- unless the raycast is to blame for all of the rest, and the line is grazing:
+an analytic hit left over where the line passes within the noise band of a mesh vertex (the
+32-bit test is not watertight, and a line through a vertex, such as a beam along the axis
+through a fanned cap's centre, can slip between all the faces there), a raycast hit left over
+on a face whose plane the line lies in to within that band across the mesh (the test then
+divides noise by noise, and reports hits beside the face: an edge on the floor a cone stands
+on, beside its base).
 """
 
 from __future__ import annotations
@@ -140,7 +147,10 @@ class RayHits:
     line (H,): the line of each hit; t (H,): parameter on the caller's line; normal (H, 3):
     object-space face normal; count (N,): hits per line; start (N,): offset of each line's hits;
     ulp: one float32 ulp of the mesh's coordinates (object-space length), the unit of its noise;
-    (N,) when the lines were cast against meshes of different sizes (cast_proxy).
+    (N,) when the lines were cast against meshes of different sizes (cast_proxy); vertices
+    (V, 3): the mesh's vertices (all the proxies' for cast_proxy), where a ray may slip between
+    the faces (see compare_sources), or None if unknown; noise (H,): the face_noise of each
+    hit's face, in ulps, or None if unknown.
     """
 
     line: np.ndarray
@@ -149,6 +159,8 @@ class RayHits:
     count: np.ndarray
     start: np.ndarray
     ulp: float | np.ndarray
+    vertices: np.ndarray | None = None
+    noise: np.ndarray | None = None
 
     def of(self, i: int) -> slice:
         """The slice of line i's hits in the flat arrays."""
@@ -212,7 +224,7 @@ class Caster:
             ok = (np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1) & (length > 0)
                   & (miss <= self.radius) & (first <= last))
         step = STEP * self.size
-        lines, ts, normals = [], [], []
+        lines, ts, normals, noises = [], [], [], []
         ray_cast = self.tree.ray_cast
         for i in np.flatnonzero(ok):
             size, t, end = length[i], first[i], last[i]
@@ -246,12 +258,13 @@ class Caster:
                 lines.append(i)
                 ts.append(t_hit)
                 normals.append(normal[:])
+                noises.append(noise)
         line = np.array(lines, dtype=np.int64)
         count = np.bincount(line, minlength=n).astype(np.int64)
         start = np.concatenate(([0], np.cumsum(count)[:-1])).astype(np.int64)
         return RayHits(line, np.array(ts, dtype=np.float64),
                        np.array(normals, dtype=np.float64).reshape(-1, 3), count, start,
-                       ULP * self.size)
+                       ULP * self.size, self.vertices, np.array(noises, dtype=np.float64))
 
 
 def _per_line(t_min, t_max, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -420,6 +433,8 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     # face is ~ n / (2 pi sin(theta)) times longer than wide.
     noise_len = np.broadcast_to(
         ray.ulp * (16 + sides / (2 * math.pi * math.sin(cone.angle))) + residual, (n,))
+    ray_ulp = np.broadcast_to(ray.ulp, (n,))
+    ray_size = ray_ulp / ULP  # the mesh's size, per line
     inner = intersect(inner_cone(cone, sides), o, d, lo, hi)
     results = [PairResult(cone_name, name, sides, int(size), analytic_hits=int(a),
                           raycast_hits=int(r))
@@ -470,8 +485,13 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
         # cap: the facet gap does not cover it, since the polygon's own crossing may lie at
         # either end of [t_true, t_inner] (a line a hair off a generator crosses a side at
         # 1e-5 rad, and noise / 16 there is 1e-3 of what the raycast may be off by).
+        # A frustum's side triangles with an edge on its small ring are thinner than a cone's,
+        # by up to the ratio of the rings (a 512-sided one of ratio 0.15: 6 times, and so its
+        # hits' noise), so each hit has at least its own face's noise.
+        face = noise_len[i] if ray.noise is None else np.maximum(
+            noise_len[i], ray_ulp[i] * ray.noise[ray.of(i)] + residual)
         with np.errstate(divide="ignore"):
-            noise = noise_len[i] / (length[i] * cos_inc)
+            noise = face / (length[i] * cos_inc)
         pr = o[i] + tr[:, None] * d[i]
 
         def pair(j, k, pa=pa, pr=pr, ta=ta, t_out=t_out, gap=gap, noise=noise, i=i):
@@ -492,18 +512,31 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
                     result.out_of_tolerance += 1
                     bad = True
         else:
-            free = list(range(len(tr)))
+            free, paired, lost = list(range(len(tr))), [], []
             for j in range(len(ta)):
                 best = min(free, key=lambda k, j=j: abs(tr[k] - ta[j]), default=None)
                 if best is not None:
                     dev, tol = pair(j, best)
                     if dev <= tol:
                         free.remove(best)
-                        deviations[g].append(dev)
-                        tolerances[g].append(tol)
-                        result.matched += 1
+                        paired.append((dev, tol))
                         continue
-                result.unmatched_analytic += 1
+                lost.append(j)
+            if (all(_at_vertex(ray.vertices, o[i], d[i], ta[j], band, t_out, gap) for j in lost)
+                    and all(cos_inc[k] * ray_size[i] <= noise_len[i] / COS_FLOOR for k in free)):
+                # What is left is the raycast's own failing, not the solver's: Blender's
+                # ray-triangle test is not watertight, so a line through a vertex (the centre
+                # of a fanned cap, crossed by a beam along the axis: a third of such lines)
+                # can slip between all the faces there; and a line lying in a face's plane
+                # (an edge on the floor a cone stands on, beside its base) gets hits anywhere
+                # along that face's box, the test dividing noise by noise.
+                result.grazing += 1
+                continue
+            for dev, tol in paired:
+                deviations[g].append(dev)
+                tolerances[g].append(tol)
+            result.matched += len(paired)
+            result.unmatched_analytic += len(lost)
             result.unmatched_raycast += len(free)
             bad = True
         if bad:
@@ -522,6 +555,20 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
             result.tolerance = float(result.tolerances[worst])
             result.worst_ratio = float(ratio.max())
     return results
+
+
+def _at_vertex(vertices, o, d, t, band: float, t_out, gap) -> bool:
+    """Whether the line o + s d passes within band (in t, times |d| a length) of a vertex
+    that lies where the polygon's crossing near the analytic hit at t would be: within the facet
+    gap there (gap: |t_true - t_inner| of each true hit t_out) plus band along the line."""
+    if vertices is None or not len(vertices):
+        return False
+    length = math.sqrt(d @ d)
+    w = vertices - o
+    s = w @ d / length**2
+    off = np.linalg.norm(w - np.outer(s, d), axis=1)
+    near = gap[np.argmin(np.abs(t_out - t))] if len(gap) else 0.0
+    return bool(np.any((off <= band * length) & (np.abs(s - t) <= near + band)))
 
 
 def _end_in_gap(cone: Cone, sides: int, o, d, lo, hi, band: float) -> np.ndarray:
@@ -716,7 +763,9 @@ def _merge_hits(n: int, parts) -> RayHits:
     count = np.bincount(line, minlength=n).astype(np.int64)
     start = np.concatenate(([0], np.cumsum(count)[:-1])).astype(np.int64)
     return RayHits(line[order], np.concatenate([r.t for _, r in parts])[order],
-                   np.vstack([r.normal for _, r in parts])[order], count, start, ulp)
+                   np.vstack([r.normal for _, r in parts])[order], count, start, ulp,
+                   np.vstack([r.vertices for _, r in parts]),
+                   np.concatenate([r.noise for _, r in parts])[order])
 
 
 def verify_pairs(cones, batches, depsgraph, *, hits=None, proxy_sides: int = 256,

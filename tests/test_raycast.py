@@ -477,7 +477,8 @@ def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypat
                 mine = (ray.line >= lo) & (ray.line < hi)
                 ray = raycast.RayHits(ray.line[mine] - lo, ray.t[mine], ray.normal[mine],
                                       ray.count[lo:hi], ray.start[lo:hi] - ray.start[lo],
-                                      np.broadcast_to(ray.ulp, (first[-1],))[lo:hi])
+                                      np.broadcast_to(ray.ulp, (first[-1],))[lo:hi],
+                                      ray.vertices, ray.noise[mine])
             mine = (table.cone == ci) & (table.batch == bi)
             rows = np.searchsorted(batch.index, table.index[mine]) if bi < 2 else np.zeros(
                 int(mine.sum()), dtype=np.int64)
@@ -796,3 +797,78 @@ def test_a_wire_copy_of_a_mesh_frustum_verifies_against_it():
         results = raycast.verify([cone, wire, line], bpy.context.evaluated_depsgraph_get())
         assert [r.ok for r in results] == [True, True], (k, [r.mismatches for r in results])
         assert (results[1].lines, results[1].matched, results[1].grazing) == (1, 2, 0), k
+
+
+def fan_frustum_axis_lines(mesh_cone, n, seed):
+    """A 5-sided frustum with fanned caps, and n lines 1e-7 rad off its axis through the centre
+    vertex of its base (a beam along the axis of a random scene's cone)."""
+    _, caster = mesh_cone(5, radius2=0.5, end_fill_type="TRIFAN")
+    cone = Cone.from_rings((0, 0, -1), 1.0, (0, 0, 1), 0.5)
+    rng = np.random.default_rng(seed)
+    d = np.array([0, 0, -1.0]) + rng.normal(size=(n, 3)) * [1e-7, 1e-7, 0]
+    return caster, cone, np.array([0, 0, -1.0]) - d * rng.uniform(1.5, 3.5, (n, 1)), d
+
+
+def test_lines_slipping_through_a_fanned_caps_centre_vertex_are_grazing(mesh_cone):
+    caster, cone, origins, d = fan_frustum_axis_lines(mesh_cone, 200, 0)
+    ray = caster.cast(origins, d)
+    # Blender's ray-triangle test is not watertight: some of these lines miss every face
+    # around the base's centre vertex (36 of them in Blender 3.4 and 4.5).
+    assert (ray.count == 1).sum() > 10
+    result = raycast.compare(cone, 5, origins, d, -math.inf, math.inf, *analytic(cone, origins, d),
+                             ray)
+    assert result.ok, result.mismatches[:3]
+    assert result.grazing == (ray.count == 1).sum()
+
+
+def test_a_wrong_hit_on_a_line_through_a_fanned_caps_centre_is_still_reported(mesh_cone):
+    caster, cone, origins, d = fan_frustum_axis_lines(mesh_cone, 200, 0)
+    ray = caster.cast(origins, d)
+    line, points = analytic(cone, origins, d)
+    slipped = int(np.flatnonzero(ray.count == 1)[0])
+    k = int(np.flatnonzero(line == slipped)[0])
+    # Its hit at the top cap's centre moved to mid-height, or dropped: neither is at a vertex.
+    moved = points.copy()
+    moved[k] = origins[slipped] + 0.5 * (points[k] + points[k + 1] - 2 * origins[slipped])
+    for wrong in ((line, moved), (np.delete(line, k), np.delete(points, k, axis=0))):
+        result = raycast.compare(cone, 5, origins, d, -math.inf, math.inf, *wrong, ray)
+        assert not result.ok and result.mismatches[0]["line"] == slipped
+
+
+def tilted_cap_lines(n, seed):
+    """A tilted cone's 256-sided proxy and n segments in its base plane, beside the disk."""
+    cone = Cone.from_apex_base((0.3, -0.2, 1.0), (0, 0, -1), 1.0)
+    u, v, _ = cone.frame
+    rng = np.random.default_rng(seed)
+    phi = rng.uniform(0, 2 * np.pi, n)
+    out = np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
+    along = -np.sin(phi)[:, None] * u + np.cos(phi)[:, None] * v
+    centre = cone.vertex + cone.height * cone.axis
+    origins = centre + rng.uniform(1.02, 1.4, (n, 1)) * out - 3 * along
+    return cone, origins, 6 * along
+
+
+def test_lines_in_a_cap_plane_beside_the_disk_are_grazing():
+    # The floor a cone stands on: its edges lie in the base plane. Run along a cap triangle's
+    # plane, the 32-bit test divides noise by noise and can report hits beside the disk.
+    cone, origins, d = tilted_cap_lines(400, 0)
+    caster = raycast.Caster.from_polygons(*raycast.proxy_polygons(cone, 256))
+    ray = caster.cast(origins, d, 0.0, 1.0)
+    assert ray.count.sum() > 0  # 2 in Blender 3.4 and 4.5
+    result = raycast.compare(cone, 256, origins, d, 0.0, 1.0,
+                             *analytic(cone, origins, d, 0.0, 1.0), ray)
+    assert result.ok, result.mismatches[:3]
+    assert result.grazing == (ray.count > 0).sum()
+
+
+def test_a_thin_frustums_hits_have_its_thin_faces_noise(mesh_cone):
+    # A 512-sided frustum whose small ring is 0.15 of the large: the side triangles with an
+    # edge on it are 6 times thinner than a cone's, and the raycast 6 times noisier there.
+    _, caster = mesh_cone(512, radius2=0.15, depth=4.0, end_fill_type="NOTHING")
+    cone = Cone.from_rings((0, 0, -2), 1.0, (0, 0, 2), 0.15, capped=False)
+    rng = np.random.default_rng(1)
+    origins = rng.uniform(-4, 4, (1000, 3))
+    d = rng.uniform(-0.5, 0.5, (1000, 3)) * [1, 1, 6] - origins
+    result = compared(caster, 512, origins, d, *analytic(cone, origins, d), cone=cone)
+    assert result.ok, result.mismatches[:3]
+    assert result.matched > 1000
