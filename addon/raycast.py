@@ -95,7 +95,7 @@ on their side -- unless the raycast is to blame for all of the rest, and the lin
 an analytic hit left over where the line passes within the noise band of a mesh vertex (the
 32-bit test is not watertight, and a line through a vertex, such as a beam along the axis
 through a fanned cap's centre, can slip between all the faces there), a raycast hit left over
-on a face whose plane the line lies in to within that band across the mesh (the test then
+on a face whose plane the line lies in to within the noise across the mesh (the test then
 divides noise by noise, and reports hits beside the face: an edge on the floor a cone stands
 on, beside its base).
 """
@@ -496,7 +496,13 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
 
         def pair(j, k, pa=pa, pr=pr, ta=ta, t_out=t_out, gap=gap, noise=noise, i=i):
             """Deviation and tolerance of analytic hit j against raycast hit k (world)."""
-            near = gap[np.argmin(np.abs(t_out - ta[j]))] if len(gap) else 0.0
+            # The j-th hit's own gap while there are as many as the true cone's: the nearest
+            # true hit's would let a wrong hit moved toward the other one take that one's gap,
+            # larger on a line crossing a 3-sided cone near its rim.
+            if len(gap) == len(ta):
+                near = gap[j]
+            else:
+                near = gap[np.argmin(np.abs(t_out - ta[j]))] if len(gap) else 0.0
             tol = tolerance_scale * (near + noise[k]) * world_length[i]
             return float(np.linalg.norm(linear @ (pa[j] - pr[k]))), tol
 
@@ -512,24 +518,27 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
                     result.out_of_tolerance += 1
                     bad = True
         else:
-            free, paired, lost = list(range(len(tr))), [], []
-            for j in range(len(ta)):
-                best = min(free, key=lambda k, j=j: abs(tr[k] - ta[j]), default=None)
-                if best is not None:
-                    dev, tol = pair(j, best)
+            # Nearest pairs first over all of them, not in the analytic hits' order: a wrong
+            # extra hit would take an honest one's partner, leaving that one unmatched.
+            free, lost, paired = set(range(len(tr))), set(range(len(ta))), []
+            for j, k in sorted(((j, k) for j in range(len(ta)) for k in range(len(tr))),
+                               key=lambda jk: abs(tr[jk[1]] - ta[jk[0]])):
+                if j in lost and k in free:
+                    dev, tol = pair(j, k)
                     if dev <= tol:
-                        free.remove(best)
+                        lost.remove(j)
+                        free.remove(k)
                         paired.append((dev, tol))
-                        continue
-                lost.append(j)
-            if (all(_at_vertex(ray.vertices, o[i], d[i], ta[j], band, t_out, gap) for j in lost)
-                    and all(cos_inc[k] * ray_size[i] <= noise_len[i] / COS_FLOOR for k in free)):
+            if (all(_at_vertex(ray.vertices, o[i], d[i], ta[j], band) for j in lost)
+                    and all(cos_inc[k] * ray_size[i] <= noise_len[i] for k in free)):
                 # What is left is the raycast's own failing, not the solver's: Blender's
                 # ray-triangle test is not watertight, so a line through a vertex (the centre
                 # of a fanned cap, crossed by a beam along the axis: a third of such lines)
                 # can slip between all the faces there; and a line lying in a face's plane
                 # (an edge on the floor a cone stands on, beside its base) gets hits anywhere
-                # along that face's box, the test dividing noise by noise.
+                # along that face's box, the test dividing noise by noise: so steep that across
+                # the mesh it leaves the plane by no more than the noise (a crossing at 1e-3
+                # rad of a slender cone's side is no such line, and its count is checked).
                 result.grazing += 1
                 continue
             for dev, tol in paired:
@@ -557,18 +566,17 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
     return results
 
 
-def _at_vertex(vertices, o, d, t, band: float, t_out, gap) -> bool:
+def _at_vertex(vertices, o, d, t, band: float) -> bool:
     """Whether the line o + s d passes within band (in t, times |d| a length) of a vertex
-    that lies where the polygon's crossing near the analytic hit at t would be: within the facet
-    gap there (gap: |t_true - t_inner| of each true hit t_out) plus band along the line."""
+    near its point at t. Every vertex lies on the true cone (a ring on the side, a cap's centre,
+    the apex), so a hit there is at the vertex: one a facet gap away is not excused by it."""
     if vertices is None or not len(vertices):
         return False
     length = math.sqrt(d @ d)
     w = vertices - o
     s = w @ d / length**2
     off = np.linalg.norm(w - np.outer(s, d), axis=1)
-    near = gap[np.argmin(np.abs(t_out - t))] if len(gap) else 0.0
-    return bool(np.any((off <= band * length) & (np.abs(s - t) <= near + band)))
+    return bool(np.any((off <= band * length) & (np.abs(s - t) <= band)))
 
 
 def _end_in_gap(cone: Cone, sides: int, o, d, lo, hi, band: float) -> np.ndarray:

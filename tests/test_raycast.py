@@ -872,3 +872,98 @@ def test_a_thin_frustums_hits_have_its_thin_faces_noise(mesh_cone):
     result = compared(caster, 512, origins, d, *analytic(cone, origins, d), cone=cone)
     assert result.ok, result.mismatches[:3]
     assert result.matched > 1000
+
+
+def checked_lines(cone, sides, caster, origins, d, line, points):
+    """The lines whose honest comparison, each on its own, pairs hits (neither grazing nor
+    missing the cone)."""
+    out = []
+    for i in range(len(origins)):
+        mine = line == i
+        alone = raycast.compare(cone, sides, origins[i:i + 1], d[i:i + 1], -math.inf, math.inf,
+                                np.zeros(mine.sum(), dtype=np.int64), points[mine],
+                                caster.cast(origins[i:i + 1], d[i:i + 1]))
+        if alone.matched and not alone.grazing:
+            out.append(i)
+    return out
+
+
+def vertex_to_vertex_lines(obj, pairs):
+    """Lines through mesh vertices a and b for (a, b) in pairs, 0.3 of a to b past either."""
+    co = np.array([v.co[:] for v in obj.data.vertices])
+    a, b = co[[p for p, _ in pairs]], co[[q for _, q in pairs]]
+    return a - 0.3 * (b - a), 1.6 * (b - a)
+
+
+def test_a_wrong_extra_hit_before_a_line_through_two_vertices_is_still_reported(mesh_cone):
+    # From each ring vertex of a fanned frustum's base to its top's centre: the true cone is
+    # entered at the rim, the inner one far later. An extra hit in between, nearest to the
+    # first raycast hit, took it (in the analytic hits' order), and the two honest hits left,
+    # both at vertices, would have been taken for the raycast slipping there.
+    obj, caster = mesh_cone(6, radius2=0.5, end_fill_type="TRIFAN")
+    cone = Cone.from_rings((0, 0, -1), 1.0, (0, 0, 1), 0.5)
+    co = np.array([v.co[:] for v in obj.data.vertices])
+    top = int(np.argmin(np.linalg.norm(co - [0, 0, 1], axis=1)))
+    origins, d = vertex_to_vertex_lines(obj, [(i, top) for i in range(6)])
+    line, points = analytic(cone, origins, d)
+    assert compared(caster, 6, origins, d, line, points, cone=cone).ok
+    checked = checked_lines(cone, 6, caster, origins, d, line, points)
+    assert len(checked) >= 3
+    for i in checked:
+        extra = origins[i] + 0.5 * (points[line == i][0] - origins[i])
+        result = compared(caster, 6, origins, d, np.append(line, i), np.vstack([points, extra]),
+                          cone=cone)
+        assert not result.ok and [m["line"] for m in result.mismatches] == [i]
+
+
+def test_a_hit_dropped_on_a_line_crossing_a_slender_side_at_1e_4_rad_is_reported(mesh_cone):
+    # Chords from a base ring vertex to a top ring vertex two to four sides on, of a slender
+    # frustum: its side is crossed at a few 1e-4 rad, more than leaves a face's plane by no
+    # more than its noise across the mesh. A line lying in a face's plane has its raycast hits
+    # excused; this one's count is checked, and a hit dropped is reported.
+    obj, caster = mesh_cone(32, radius1=0.01, radius2=0.004, depth=4.0, end_fill_type="TRIFAN")
+    cone = Cone.from_rings((0, 0, -2), 0.01, (0, 0, 2), 0.004)
+    co = np.array([v.co[:] for v in obj.data.vertices])
+    ring = np.hypot(co[:, 0], co[:, 1]) > 0.002
+    bottom = np.flatnonzero(ring & (co[:, 2] < 0))
+    top = np.flatnonzero(ring & (co[:, 2] > 0))
+    pairs = [(bottom[j], top[(j + k) % 32]) for j in range(0, 32, 4) for k in (2, 3, 4)]
+    origins, d = vertex_to_vertex_lines(obj, pairs)
+    line, points = analytic(cone, origins, d)
+    ray = caster.cast(origins, d)
+    assert raycast.compare(cone, 32, origins, d, -math.inf, math.inf, line, points, ray).ok
+    checked = checked_lines(cone, 32, caster, origins, d, line, points)
+    assert len(checked) >= 6
+    for k in np.flatnonzero(np.isin(line, checked)):
+        result = raycast.compare(cone, 32, origins, d, -math.inf, math.inf, np.delete(line, k),
+                                 np.delete(points, k, axis=0), ray)
+        assert not result.ok, (line[k], k)
+
+
+def test_a_hit_moved_toward_the_other_is_held_to_its_own_facet_gap(mesh_cone):
+    # Lines crossing a 3-sided cone with one facet gap much wider than the other: an entry
+    # moved toward the exit, off by more than its own gap, was given the exit's (that of the
+    # true hit nearest it) and matched the raycast's entry within that.
+    _, caster = mesh_cone(3)
+    origins, d = random_lines(400, seed=11)
+    ray = caster.cast(origins, d)
+    line, points = analytic(BLENDER_CONE, origins, d)
+    assert compared(caster, 3, origins, d, line, points).ok
+    outer = intersect(BLENDER_CONE, origins, d)
+    inner = intersect(raycast.inner_cone(BLENDER_CONE, 3), origins, d)
+    tried = 0
+    for i in checked_lines(BLENDER_CONE, 3, caster, origins, d, line, points):
+        gap = np.abs(outer.t[i] - inner.t[i])
+        t_ray = ray.t[ray.of(i)]
+        if outer.count[i] != 2 or len(t_ray) != 2 or not gap[1] > 4 * gap[0]:
+            continue
+        t_new = t_ray[0] + 0.9 * gap[1]
+        if not (abs(t_new - outer.t[i, 1]) < abs(t_new - outer.t[i, 0]) and t_new < t_ray[1]):
+            continue
+        k = int(np.flatnonzero(line == i)[0])
+        moved = points.copy()
+        moved[k] = origins[i] + t_new * d[i]
+        result = compared(caster, 3, origins, d, line, moved)
+        assert not result.ok and result.out_of_tolerance == 1, i
+        tried += 1
+    assert tried >= 3
