@@ -477,7 +477,8 @@ def test_verify_pairs_casts_each_cone_once_and_still_reports_each_pair(monkeypat
                 mine = (ray.line >= lo) & (ray.line < hi)
                 ray = raycast.RayHits(ray.line[mine] - lo, ray.t[mine], ray.normal[mine],
                                       ray.count[lo:hi], ray.start[lo:hi] - ray.start[lo],
-                                      np.broadcast_to(ray.ulp, (first[-1],))[lo:hi])
+                                      np.broadcast_to(ray.ulp, (first[-1],))[lo:hi],
+                                      ray.vertices, ray.noise[mine])
             mine = (table.cone == ci) & (table.batch == bi)
             rows = np.searchsorted(batch.index, table.index[mine]) if bi < 2 else np.zeros(
                 int(mine.sum()), dtype=np.int64)
@@ -796,3 +797,173 @@ def test_a_wire_copy_of_a_mesh_frustum_verifies_against_it():
         results = raycast.verify([cone, wire, line], bpy.context.evaluated_depsgraph_get())
         assert [r.ok for r in results] == [True, True], (k, [r.mismatches for r in results])
         assert (results[1].lines, results[1].matched, results[1].grazing) == (1, 2, 0), k
+
+
+def fan_frustum_axis_lines(mesh_cone, n, seed):
+    """A 5-sided frustum with fanned caps, and n lines 1e-7 rad off its axis through the centre
+    vertex of its base (a beam along the axis of a random scene's cone)."""
+    _, caster = mesh_cone(5, radius2=0.5, end_fill_type="TRIFAN")
+    cone = Cone.from_rings((0, 0, -1), 1.0, (0, 0, 1), 0.5)
+    rng = np.random.default_rng(seed)
+    d = np.array([0, 0, -1.0]) + rng.normal(size=(n, 3)) * [1e-7, 1e-7, 0]
+    return caster, cone, np.array([0, 0, -1.0]) - d * rng.uniform(1.5, 3.5, (n, 1)), d
+
+
+def test_lines_slipping_through_a_fanned_caps_centre_vertex_are_grazing(mesh_cone):
+    caster, cone, origins, d = fan_frustum_axis_lines(mesh_cone, 200, 0)
+    ray = caster.cast(origins, d)
+    # Blender's ray-triangle test is not watertight: some of these lines miss every face
+    # around the base's centre vertex (36 of them in Blender 3.4 and 4.5).
+    assert (ray.count == 1).sum() > 10
+    result = raycast.compare(cone, 5, origins, d, -math.inf, math.inf, *analytic(cone, origins, d),
+                             ray)
+    assert result.ok, result.mismatches[:3]
+    assert result.grazing == (ray.count == 1).sum()
+
+
+def test_a_wrong_hit_on_a_line_through_a_fanned_caps_centre_is_still_reported(mesh_cone):
+    caster, cone, origins, d = fan_frustum_axis_lines(mesh_cone, 200, 0)
+    ray = caster.cast(origins, d)
+    line, points = analytic(cone, origins, d)
+    slipped = int(np.flatnonzero(ray.count == 1)[0])
+    k = int(np.flatnonzero(line == slipped)[0])
+    # Its hit at the top cap's centre moved to mid-height, or dropped: neither is at a vertex.
+    moved = points.copy()
+    moved[k] = origins[slipped] + 0.5 * (points[k] + points[k + 1] - 2 * origins[slipped])
+    for wrong in ((line, moved), (np.delete(line, k), np.delete(points, k, axis=0))):
+        result = raycast.compare(cone, 5, origins, d, -math.inf, math.inf, *wrong, ray)
+        assert not result.ok and result.mismatches[0]["line"] == slipped
+
+
+def tilted_cap_lines(n, seed):
+    """A tilted cone's 256-sided proxy and n segments in its base plane, beside the disk."""
+    cone = Cone.from_apex_base((0.3, -0.2, 1.0), (0, 0, -1), 1.0)
+    u, v, _ = cone.frame
+    rng = np.random.default_rng(seed)
+    phi = rng.uniform(0, 2 * np.pi, n)
+    out = np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
+    along = -np.sin(phi)[:, None] * u + np.cos(phi)[:, None] * v
+    centre = cone.vertex + cone.height * cone.axis
+    origins = centre + rng.uniform(1.02, 1.4, (n, 1)) * out - 3 * along
+    return cone, origins, 6 * along
+
+
+def test_lines_in_a_cap_plane_beside_the_disk_are_grazing():
+    # The floor a cone stands on: its edges lie in the base plane. Run along a cap triangle's
+    # plane, the 32-bit test divides noise by noise and can report hits beside the disk.
+    cone, origins, d = tilted_cap_lines(400, 0)
+    caster = raycast.Caster.from_polygons(*raycast.proxy_polygons(cone, 256))
+    ray = caster.cast(origins, d, 0.0, 1.0)
+    assert ray.count.sum() > 0  # 2 in Blender 3.4 and 4.5
+    result = raycast.compare(cone, 256, origins, d, 0.0, 1.0,
+                             *analytic(cone, origins, d, 0.0, 1.0), ray)
+    assert result.ok, result.mismatches[:3]
+    assert result.grazing == (ray.count > 0).sum()
+
+
+def test_a_thin_frustums_hits_have_its_thin_faces_noise(mesh_cone):
+    # A 512-sided frustum whose small ring is 0.15 of the large: the side triangles with an
+    # edge on it are 6 times thinner than a cone's, and the raycast 6 times noisier there.
+    _, caster = mesh_cone(512, radius2=0.15, depth=4.0, end_fill_type="NOTHING")
+    cone = Cone.from_rings((0, 0, -2), 1.0, (0, 0, 2), 0.15, capped=False)
+    rng = np.random.default_rng(1)
+    origins = rng.uniform(-4, 4, (1000, 3))
+    d = rng.uniform(-0.5, 0.5, (1000, 3)) * [1, 1, 6] - origins
+    result = compared(caster, 512, origins, d, *analytic(cone, origins, d), cone=cone)
+    assert result.ok, result.mismatches[:3]
+    assert result.matched > 1000
+
+
+def checked_lines(cone, sides, caster, origins, d, line, points):
+    """The lines whose honest comparison, each on its own, pairs hits (neither grazing nor
+    missing the cone)."""
+    out = []
+    for i in range(len(origins)):
+        mine = line == i
+        alone = raycast.compare(cone, sides, origins[i:i + 1], d[i:i + 1], -math.inf, math.inf,
+                                np.zeros(mine.sum(), dtype=np.int64), points[mine],
+                                caster.cast(origins[i:i + 1], d[i:i + 1]))
+        if alone.matched and not alone.grazing:
+            out.append(i)
+    return out
+
+
+def vertex_to_vertex_lines(obj, pairs):
+    """Lines through mesh vertices a and b for (a, b) in pairs, 0.3 of a to b past either."""
+    co = np.array([v.co[:] for v in obj.data.vertices])
+    a, b = co[[p for p, _ in pairs]], co[[q for _, q in pairs]]
+    return a - 0.3 * (b - a), 1.6 * (b - a)
+
+
+def test_a_wrong_extra_hit_before_a_line_through_two_vertices_is_still_reported(mesh_cone):
+    # From each ring vertex of a fanned frustum's base to its top's centre: the true cone is
+    # entered at the rim, the inner one far later. An extra hit in between, nearest to the
+    # first raycast hit, took it (in the analytic hits' order), and the two honest hits left,
+    # both at vertices, would have been taken for the raycast slipping there.
+    obj, caster = mesh_cone(6, radius2=0.5, end_fill_type="TRIFAN")
+    cone = Cone.from_rings((0, 0, -1), 1.0, (0, 0, 1), 0.5)
+    co = np.array([v.co[:] for v in obj.data.vertices])
+    top = int(np.argmin(np.linalg.norm(co - [0, 0, 1], axis=1)))
+    origins, d = vertex_to_vertex_lines(obj, [(i, top) for i in range(6)])
+    line, points = analytic(cone, origins, d)
+    assert compared(caster, 6, origins, d, line, points, cone=cone).ok
+    checked = checked_lines(cone, 6, caster, origins, d, line, points)
+    assert len(checked) >= 3
+    for i in checked:
+        extra = origins[i] + 0.5 * (points[line == i][0] - origins[i])
+        result = compared(caster, 6, origins, d, np.append(line, i), np.vstack([points, extra]),
+                          cone=cone)
+        assert not result.ok and [m["line"] for m in result.mismatches] == [i]
+
+
+def test_a_hit_dropped_on_a_line_crossing_a_slender_side_at_1e_4_rad_is_reported(mesh_cone):
+    # Chords from a base ring vertex to a top ring vertex two to four sides on, of a slender
+    # frustum: its side is crossed at a few 1e-4 rad, more than leaves a face's plane by no
+    # more than its noise across the mesh. A line lying in a face's plane has its raycast hits
+    # excused; this one's count is checked, and a hit dropped is reported.
+    obj, caster = mesh_cone(32, radius1=0.01, radius2=0.004, depth=4.0, end_fill_type="TRIFAN")
+    cone = Cone.from_rings((0, 0, -2), 0.01, (0, 0, 2), 0.004)
+    co = np.array([v.co[:] for v in obj.data.vertices])
+    ring = np.hypot(co[:, 0], co[:, 1]) > 0.002
+    bottom = np.flatnonzero(ring & (co[:, 2] < 0))
+    top = np.flatnonzero(ring & (co[:, 2] > 0))
+    pairs = [(bottom[j], top[(j + k) % 32]) for j in range(0, 32, 4) for k in (2, 3, 4)]
+    origins, d = vertex_to_vertex_lines(obj, pairs)
+    line, points = analytic(cone, origins, d)
+    ray = caster.cast(origins, d)
+    assert raycast.compare(cone, 32, origins, d, -math.inf, math.inf, line, points, ray).ok
+    checked = checked_lines(cone, 32, caster, origins, d, line, points)
+    assert len(checked) >= 6
+    for k in np.flatnonzero(np.isin(line, checked)):
+        result = raycast.compare(cone, 32, origins, d, -math.inf, math.inf, np.delete(line, k),
+                                 np.delete(points, k, axis=0), ray)
+        assert not result.ok, (line[k], k)
+
+
+def test_a_hit_moved_toward_the_other_is_held_to_its_own_facet_gap(mesh_cone):
+    # Lines crossing a 3-sided cone with one facet gap much wider than the other: an entry
+    # moved toward the exit, off by more than its own gap, was given the exit's (that of the
+    # true hit nearest it) and matched the raycast's entry within that.
+    _, caster = mesh_cone(3)
+    origins, d = random_lines(400, seed=11)
+    ray = caster.cast(origins, d)
+    line, points = analytic(BLENDER_CONE, origins, d)
+    assert compared(caster, 3, origins, d, line, points).ok
+    outer = intersect(BLENDER_CONE, origins, d)
+    inner = intersect(raycast.inner_cone(BLENDER_CONE, 3), origins, d)
+    tried = 0
+    for i in checked_lines(BLENDER_CONE, 3, caster, origins, d, line, points):
+        gap = np.abs(outer.t[i] - inner.t[i])
+        t_ray = ray.t[ray.of(i)]
+        if outer.count[i] != 2 or len(t_ray) != 2 or not gap[1] > 4 * gap[0]:
+            continue
+        t_new = t_ray[0] + 0.9 * gap[1]
+        if not (abs(t_new - outer.t[i, 1]) < abs(t_new - outer.t[i, 0]) and t_new < t_ray[1]):
+            continue
+        k = int(np.flatnonzero(line == i)[0])
+        moved = points.copy()
+        moved[k] = origins[i] + t_new * d[i]
+        result = compared(caster, 3, origins, d, line, moved)
+        assert not result.ok and result.out_of_tolerance == 1, i
+        tried += 1
+    assert tried >= 3
