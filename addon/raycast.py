@@ -92,12 +92,13 @@ while a line that gets deeper passes below every face by more than its noise and
 Everything else must agree: equal counts are paired in order and each pair must be within its
 tolerance; unequal counts are matched nearest-first within tolerance and the rest are unmatched
 on their side -- unless the raycast is to blame for all of the rest, and the line is grazing:
-an analytic hit left over where the line passes within the noise band of a mesh vertex (the
-32-bit test is not watertight, and a line through a vertex, such as a beam along the axis
-through a fanned cap's centre, can slip between all the faces there), a raycast hit left over
-on a face whose plane the line lies in to within the noise across the mesh (the test then
-divides noise by noise, and reports hits beside the face: an edge on the floor a cone stands
-on, beside its base).
+an analytic hit left over where the line passes within the noise band of a mesh vertex, with
+no raycast hit within its tolerance (the 32-bit test is not watertight, and a line through a
+vertex, such as a beam along the axis through a fanned cap's centre, can slip between all the
+faces there; one beside a raycast hit another took is a crossing reported twice), a raycast
+hit left over on a face whose plane the line lies in to within the noise across the mesh (the
+test then divides noise by noise, and reports hits beside the face: an edge on the floor a cone
+stands on, beside its base).
 """
 
 from __future__ import annotations
@@ -529,8 +530,14 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
                         lost.remove(j)
                         free.remove(k)
                         paired.append((dev, tol))
-            if (all(_at_vertex(ray.vertices, o[i], d[i], ta[j], band) for j in lost)
-                    and all(cos_inc[k] * ray_size[i] <= noise_len[i] for k in free)):
+            # A hit left over within tolerance of a raycast hit another took is one crossing
+            # reported twice, at a vertex or not (a 1024-sided cone's rim vertices are closer
+            # than the band: every hit there is at one); only one with none near can have
+            # slipped through.
+            slipped = all(not any(dev <= tol for dev, tol in map(pair, [j] * len(tr),
+                                                                 range(len(tr))))
+                          and _at_vertex(ray.vertices, o[i], d[i], ta[j], band) for j in lost)
+            if slipped and all(cos_inc[k] * ray_size[i] <= noise_len[i] for k in free):
                 # What is left is the raycast's own failing, not the solver's: Blender's
                 # ray-triangle test is not watertight, so a line through a vertex (the centre
                 # of a fanned cap, crossed by a beam along the axis: a third of such lines)
