@@ -65,12 +65,12 @@ def degrees_text(angle):
     """An angle in degrees to two places, and never a round 0°, 90° or 180° it is not: a needle
     cone of half-angle 0.00057° read "half-angle 0°", a spot of size 179.999° (a cone still)
     "half-angle 90°", which no cone has, and one of 179.9999° "spot size 180°"."""
-    degrees = math.degrees(angle)
+    degrees = math.degrees(angle) + 0.0  # (+ 0.0: -0.0 is 0°, not "-0°")
     if 0.0 < abs(degrees) < 0.005:
         return f"{degrees:.2g}°"
     places = 2
     # Only from below: a 180° spot's 32-bit spot size is 180.000005°, which Blender shows as 180°.
-    while places < 12 and _rounds_up_to_a_right_angle(degrees, places):
+    while places < 12 and _rounds_up_to_a_right_angle(abs(degrees), places):
         places += 1
     return f"{degrees:.{places}f}".rstrip("0").rstrip(".") + "°"
 

@@ -148,7 +148,8 @@ def test_angles_are_stated_never_as_a_round_0_90_or_180_they_are_not():
 
 @pytest.mark.parametrize(("angle", "text"), [
     (math.atan(0.5), "26.57°"), (0.0, "0°"), (1e-5, "0.00057°"), (-1e-5, "-0.00057°"),
-    (math.pi / 2 - 1e-6, "89.9999°"), (-math.radians(30), "-30°")])
+    (math.pi / 2 - 1e-6, "89.9999°"), (-math.radians(30), "-30°"), (-0.0, "0°"),
+    (-(math.pi / 2 - 1e-6), "-89.9999°")])
 def test_degrees_text_keeps_the_digits_of_small_angles_of_either_sign(angle, text):
     # A negative hair of an angle (a rotation, were one ever stated) read "-°".
     assert degrees_text(angle) == text
