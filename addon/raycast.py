@@ -534,8 +534,7 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
             # reported twice, at a vertex or not (a 1024-sided cone's rim vertices are closer
             # than the band: every hit there is at one); only one with none near can have
             # slipped through.
-            slipped = all(not any(dev <= tol for dev, tol in map(pair, [j] * len(tr),
-                                                                 range(len(tr))))
+            slipped = all(not any(dev <= tol for dev, tol in (pair(j, k) for k in range(len(tr))))
                           and _at_vertex(ray.vertices, o[i], d[i], ta[j], band) for j in lost)
             if slipped and all(cos_inc[k] * ray_size[i] <= noise_len[i] for k in free):
                 # What is left is the raycast's own failing, not the solver's: Blender's
