@@ -238,11 +238,20 @@ def _mesh_cone(obj, depsgraph):
     return cone, fit.sides, fit.radius, "mesh frustum" if fit.h_min > 0.0 else "mesh cone"
 
 
-def _spot_cone(obj):
+def object_settings(obj):
+    """The object's Object.cone_hits settings, or None where it holds none (or the add-on is not
+    registered). Reading Object.cone_hits creates the group in the object's ID properties: a run
+    that only looks at the objects, or cancels, would otherwise change each one it looked at."""
+    if "cone_hits" in obj.bl_rna.properties and obj.is_property_set("cone_hits"):
+        return obj.cone_hits
+    return None
+
+
+def _spot_cone(obj, settings):
     half = obj.data.spot_size / 2
     if half >= math.pi / 2 - FLAT_SPOT:
         raise BadCone(f"not an acute cone (spot size {degrees_text(obj.data.spot_size)})")
-    length = obj.cone_hits.spot_length if hasattr(obj, "cone_hits") else 0.0
+    length = settings.spot_length if settings is not None else 0.0
     height = length if length > 0.0 else math.inf
     cone = Cone((0.0, 0.0, 0.0), (0.0, 0.0, -1.0), half, height)
     radius = height * math.tan(half) if length > 0.0 else None
@@ -293,13 +302,13 @@ def type_name(obj):
 def read_cone(obj, depsgraph=None) -> SceneCone:
     """The cone an object stands for, or NotACone(reason); its summary in the length units of
     the depsgraph's scene (metres without one)."""
-    settings = getattr(obj, "cone_hits", None)
+    settings = object_settings(obj)
     if settings is not None and settings.is_cone:
         source, (cone, sides, radius, label) = "MARKED", _marked_cone(settings)
     elif obj.type == "MESH":
         source, (cone, sides, radius, label) = "MESH", _mesh_cone(obj, depsgraph)
     elif obj.type == "LIGHT" and obj.data.type == "SPOT":
-        source, (cone, sides, radius, label) = "SPOT", _spot_cone(obj)
+        source, (cone, sides, radius, label) = "SPOT", _spot_cone(obj, settings)
     elif obj.type == "EMPTY" and obj.empty_display_type == "CONE":
         source, (cone, sides, radius, label) = "EMPTY", _empty_cone(obj)
     else:

@@ -512,11 +512,28 @@ def test_markers_made_in_a_collection_out_of_sight_are_a_warning(hide, reason, c
     assert "Info: 2 hits from 1 line on 1 cone\n" in capfd.readouterr().out
 
 
+def with_settings():
+    """The objects holding an Object.cone_hits group (an ID property, saved with the file)."""
+    return {obj.name for obj in bpy.data.objects if obj.is_property_set("cone_hits")}
+
+
 def assert_cancelled_without_change(match):
-    before = (len(bpy.data.objects), len(bpy.data.collections))
+    before = (len(bpy.data.objects), len(bpy.data.collections), with_settings())
     with pytest.raises(RuntimeError, match=match):
         bpy.ops.object.cone_intersect()
-    assert (len(bpy.data.objects), len(bpy.data.collections)) == before
+    assert (len(bpy.data.objects), len(bpy.data.collections), with_settings()) == before
+
+
+def test_a_run_gives_no_object_it_reads_a_settings_group():
+    # Reading Object.cone_hits creates the group: every object a run looked at came out of a
+    # cancelled run with one, saved with the file.
+    spot = scenes.add_spot(location=(0, 0, 2))
+    scenes.select(scenes.add_cone(), spot, scenes.add_empty("Pointer", location=(0.1, 0, 3)),
+                  scenes.add_edges("Edges", [(-2, 0, 0.5)], [(2, 0, 0.5)]))
+    bpy.ops.object.cone_intersect()
+    assert tagged(scene_collection(bpy.context.scene, "Cone Hits")) and not with_settings()
+    spot.cone_hits.spot_length = 2.0  # (a spot's length is read where it is set)
+    assert read_cone(spot).cone.height == 2.0
 
 
 def test_no_cone_is_an_error_that_changes_nothing():
