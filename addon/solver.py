@@ -93,6 +93,7 @@ _SAFETY = 32.0
 # lean tier, 150 in the exact ones, they contend for the GIL, and two were slower than one on
 # this 2-core machine.)
 _CHUNK = 16384
+_MAX_SIZE = 1e300  # of a finite cone (see Cone)
 
 
 class Kind(IntEnum):
@@ -195,6 +196,12 @@ class Cone:
         if h_min >= height:
             raise ValueError(f"height must be greater than h_min, got height={height!r}, "
                              f"h_min={h_min!r}")
+        # The squares of a cap's coordinates overflow from about 1e306 (wrong answers, not an
+        # exception): a finite cone is held to 1e300 in height and base radius.
+        if math.isfinite(height) and height * max(1.0, math.tan(angle)) > _MAX_SIZE:
+            raise ValueError(f"height must be math.inf or give a cone at most {_MAX_SIZE:g} "
+                             f"high and wide, got {height!r} (base radius "
+                             f"{height * math.tan(angle):.3g})")
         self._vertex = vertex
         self._axis = axis
         self._angle = angle
@@ -215,7 +222,11 @@ class Cone:
             # The smallest sphere about the axis through both rims (or the base rim alone).
             k2 = self.slope * self.slope
             centre = min((1.0 + k2) * (height + h_min) / 2.0, height)
-            self._sphere = (centre, math.sqrt(k2 * height * height + (height - centre) ** 2))
+            radius = math.hypot(self.slope * height, height - centre)
+            # Only a speed-up: a sphere whose square would overflow (a height of 1e160) culls
+            # nothing anyway.
+            if radius < 1e150:
+                self._sphere = (centre, radius)
         for arr in (self._vertex, self._axis, self._frame, self._vertex_frame):
             arr.flags.writeable = False
 
@@ -233,15 +244,30 @@ class Cone:
             raise ValueError("radii are both 0: a cone needs a base of non-zero radius")
         if r1 == r2:
             raise ValueError("equal radii make a cylinder, not a cone")
-        span = c1 - c2
-        depth = math.sqrt(float(span @ span))
+        with np.errstate(over="ignore"):
+            span = c1 - c2
+        # (hypot: the sum of squares under- or overflows for circles 1e-160 or 1e160 apart.)
+        depth = math.hypot(*span.tolist())
         if depth == 0.0:
             raise ValueError("the two circles must not share a centre")
+        if not math.isfinite(depth):
+            raise ValueError("the two circles' centres are too far apart: their distance "
+                             "overflows")
+        rings = f"radii {reprlib.repr(r1)} and {reprlib.repr(r2)} at {reprlib.repr(depth)} apart"
+        angle = math.atan2(r1 - r2, depth)
+        if not 0.0 < angle < math.pi / 2:
+            raise ValueError(f"{rings} make a half-angle that rounds to {angle!r} rad: a cone "
+                             "needs one in (0, pi/2)")
         # Similar triangles: the apex lies beyond the small circle at r2 / (r1 - r2) of the depth.
-        vertex = c2 - span * (r2 / (r1 - r2))
-        height = depth * r1 / (r1 - r2)
-        return cls(vertex, span, math.atan2(r1 - r2, depth), height=height,
-                   h_min=height - depth if r2 > 0.0 else 0.0, capped=capped)
+        # (The ratios first: depth * r1 underflows for tiny cones, the ratios never do.)
+        with np.errstate(over="ignore"):
+            vertex = c2 - span * (r2 / (r1 - r2))
+        height = depth * (r1 / (r1 - r2))
+        try:
+            return cls(vertex, span, angle, height=height,
+                       h_min=height - depth if r2 > 0.0 else 0.0, capped=capped)
+        except ValueError as exc:  # (its apex or height overflows: name the caller's inputs)
+            raise ValueError(f"{rings} make no cone in floating point ({exc})") from None
 
     @classmethod
     def from_apex_base(cls, apex, base_centre, radius, capped=True) -> Cone:

@@ -16,6 +16,7 @@ import warnings
 import numpy as np
 import pytest
 
+from addon import solver
 from addon.solver import Cone, Kind, intersect
 
 K = 0.5
@@ -618,7 +619,8 @@ def test_degenerate_lines_survive_rounding_in_many_frames():
     ({"angle": math.pi / 2}, "angle"), ({"angle": -0.1}, "angle"), ({"angle": np.nan}, "angle"),
     ({"angle": "wide"}, "angle"), ({"height": 0.0}, "height"), ({"height": -1.0}, "height"),
     ({"height": np.nan}, "height"), ({"h_min": -0.1}, "h_min"), ({"h_min": np.inf}, "h_min"),
-    ({"h_min": 2.0}, "height"), ({"h_min": 3.0}, "height")])
+    ({"h_min": 2.0}, "height"), ({"h_min": 3.0}, "height"), ({"height": 1e301}, "height"),
+    ({"angle": math.pi / 2 - 1e-6, "height": 1e295}, "height")])
 def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
     args = {"vertex": (0, 0, 0), "axis": (0, 0, 1), "angle": 0.5, "height": 2.0} | kwargs
     with pytest.raises(ValueError, match=name):
@@ -827,6 +829,45 @@ def test_frustum_from_its_rings():
 def test_bad_rings_raise(args, match):
     with pytest.raises(ValueError, match=match):
         Cone.from_rings(*args)
+
+
+def test_rings_far_from_unit_sizes_make_their_cone_or_say_why_not():
+    # The depth underflowed to 0 ("must not share a centre") for rings 1e-300 apart, the height
+    # underflowed to 0 for a cone 1e-300 high, radii 1e200 over 1e200 raised OverflowError from
+    # the bounding sphere, and a half-angle rounding to pi/2 or 0 was blamed on 'angle'.
+    cone = Cone.from_rings((0, 0, 0), 1e-300, (0, 0, 1e-300), 0.0)
+    assert (cone.angle, cone.height) == (pytest.approx(math.pi / 4), pytest.approx(1e-300))
+    cone = Cone.from_rings((0, 0, 0), 1e200, (0, 0, 1e200), 0.0)
+    assert (cone.angle, cone.height) == (pytest.approx(math.pi / 4), pytest.approx(1e200))
+    # (Lines there are INVALID: their squares overflow. Near the apex of one that high:)
+    cone = Cone((0, 0, 0), (0, 0, 1), math.pi / 4, 1e200)
+    np.testing.assert_allclose(intersect(cone, (-3, 0, 0.5), (1, 0, 0)).t, [[2.5, 3.5]])
+    for args, match in [
+            (((0, 0, 0), 1e300, (0, 0, 1), 1e-300), "radii 1e.300 and 1e-300 at 1.0 apart "
+                                                    "make a half-angle that rounds to 1.57"),
+            (((0, 0, 0), 1e-320, (0, 0, 1e10), 0.0), "half-angle that rounds to 0.0"),
+            (((0, 0, -1e308), 1.0, (0, 0, 1e308), 0.5), "too far apart"),
+            (((0, 0, 0), 1.0, (0, 0, 1e300), 1 - 1e-16), "make no cone in floating point")]:
+        with pytest.raises(ValueError, match=match):
+            Cone.from_rings(*args)
+
+
+def test_the_largest_finite_cone_answers_as_the_infinite_one_near_its_apex():
+    # A cone over ~1e154 high or wide raised OverflowError (its bounding sphere); capped ones
+    # 1e302 high and wide (the squares of the cap overflowing) gave wrong kinds and t for a
+    # fifth of these lines: 1e300 is the limit Cone holds them to (and they answer right there).
+    rng = np.random.default_rng(8)
+    origins, directions = rng.normal(size=(2000, 3)), rng.normal(size=(2000, 3))
+    origins[:, 2] = np.abs(origins[:, 2]) + 1.0
+    for angle in (1e-9, 0.5, 1.2, math.pi / 2 - 1e-6):
+        height = 1e300 / max(1.0, math.tan(angle))
+        for lean in (True, False):
+            big = solver._intersect(Cone((0, 0, 0), (0, 0, 1), angle, height), origins, directions,
+                             0.0, 1e3, lean=lean)
+            unbounded = intersect(Cone((0, 0, 0), (0, 0, 1), angle), origins, directions, 0.0,
+                                  1e3)
+            np.testing.assert_array_equal(big.kind, unbounded.kind)
+            np.testing.assert_allclose(big.t, unbounded.t, rtol=1e-9, atol=1e-12)
 
 
 def test_inputs_are_not_modified():
