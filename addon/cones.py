@@ -21,9 +21,9 @@ from .conefit import MAX_VERTICES, BadCone, NotACone, fit_cone
 from .lines import is_marker, is_placeholder, vertices_and_edges
 from .solver import Cone
 
-__all__ = ("DRAWN_TYPES", "METRES", "BadCone", "NotACone", "SceneCone", "Units", "degrees_text",
-           "length_text", "mesh_arrays", "not_lines", "read_cone", "selection_sources",
-           "split_selection", "type_name", "units_of", "world_parts")
+__all__ = ("DRAWN_TYPES", "METRES", "BadCone", "NotACone", "SceneCone", "Units", "angle_text",
+           "degrees_text", "length_text", "mesh_arrays", "not_lines", "read_cone",
+           "selection_sources", "split_selection", "type_name", "units_of", "world_parts")
 
 # A spot this close to a half-space (spot_size 180°) has no acute cone.
 FLAT_SPOT = 1e-6
@@ -41,6 +41,7 @@ class Units:
     scale: float = 1.0
     length_unit: str = "METERS"
     separate: bool = False
+    rotation: str = "DEGREES"  # or "RADIANS" (system_rotation: angles too)
 
 
 METRES = Units()
@@ -80,6 +81,27 @@ def _rounds_up_to_a_right_angle(degrees, places):
     return rounded in {90.0, 180.0} and degrees < rounded
 
 
+def angle_text(angle, units=METRES):
+    """An angle as the scene's rotation fields show it: degrees_text(), or in radians for a
+    scene set to them (four figures, "0.4636 rad"; Blender's fields show the bare number, which
+    a sentence cannot), with more figures where four would read as pi / 2 or pi."""
+    if units.rotation != "RADIANS":
+        return degrees_text(angle)
+    angle += 0.0  # (-0.0 is 0 rad)
+    figures = 4
+    while figures < 17 and any(_reads_as(angle, right, figures) for right in _RIGHT):
+        figures += 1
+    return f"{angle:.{figures}g} rad"
+
+
+_RIGHT = (math.pi / 2, math.pi)
+
+
+def _reads_as(angle, right, figures):
+    # (From below only, as in degrees_text: a 180° spot's 32-bit size is a hair over pi.)
+    return abs(angle) < right and f"{abs(angle):.{figures}g}" == f"{right:.{figures}g}"
+
+
 # Blender's fixed length units: their size in metres and how its fields write them.
 _LENGTH_UNITS = {
     "KILOMETERS": (1e3, " km"), "METERS": (1.0, " m"), "CENTIMETERS": (1e-2, " cm"),
@@ -94,7 +116,7 @@ def units_of(scene):
         return METRES
     settings = scene.unit_settings
     return Units(settings.system, settings.scale_length, settings.length_unit,
-                 settings.use_separate)
+                 settings.use_separate, settings.system_rotation)
 
 
 def length_text(value, units=METRES):
@@ -123,8 +145,8 @@ def _figures(value):
     return text
 
 
-def _half_angle(cone):
-    return f"half-angle {degrees_text(cone.angle)}"
+def _half_angle(cone, units):
+    return f"half-angle {angle_text(cone.angle, units)}"
 
 
 def _extent(cone, units):
@@ -138,7 +160,7 @@ def _extent(cone, units):
 
 def _describe(label, cone, sides, units):
     parts = [f"{sides} sides"] if sides else []
-    parts += [_half_angle(cone), _extent(cone, units)]
+    parts += [_half_angle(cone, units), _extent(cone, units)]
     if math.isfinite(cone.height) or cone.h_min > 0.0:
         parts.append("closed" if cone.capped else "open")
     return f"{label}: " + ", ".join(parts)
@@ -167,7 +189,7 @@ def world_parts(scene_cone) -> list[str]:
                             angle=math.atan(math.tan(cone.angle) * across / along))
     parts = []
     units = scene_cone.units
-    for local, seen in ((_half_angle(cone), _half_angle(world)),
+    for local, seen in ((_half_angle(cone, units), _half_angle(world, units)),
                         (_extent(cone, units), _extent(world, units))):
         if seen != local:
             parts.append(f"world {seen}")
@@ -247,10 +269,10 @@ def object_settings(obj):
     return None
 
 
-def _spot_cone(obj, settings):
+def _spot_cone(obj, settings, units):
     half = obj.data.spot_size / 2
     if half >= math.pi / 2 - FLAT_SPOT:
-        raise BadCone(f"not an acute cone (spot size {degrees_text(obj.data.spot_size)})")
+        raise BadCone(f"not an acute cone (spot size {angle_text(obj.data.spot_size, units)})")
     length = settings.spot_length if settings is not None else 0.0
     height = length if length > 0.0 else math.inf
     cone = Cone((0.0, 0.0, 0.0), (0.0, 0.0, -1.0), half, height)
@@ -300,21 +322,21 @@ def type_name(obj):
 
 
 def read_cone(obj, depsgraph=None) -> SceneCone:
-    """The cone an object stands for, or NotACone(reason); its summary in the length units of
-    the depsgraph's scene (metres without one)."""
+    """The cone an object stands for, or NotACone(reason); its summary in the units (lengths,
+    angles) of the depsgraph's scene (metres and degrees without one)."""
     settings = object_settings(obj)
+    units = units_of(depsgraph.scene if depsgraph is not None else None)
     if settings is not None and settings.is_cone:
         source, (cone, sides, radius, label) = "MARKED", _marked_cone(settings)
     elif obj.type == "MESH":
         source, (cone, sides, radius, label) = "MESH", _mesh_cone(obj, depsgraph)
     elif obj.type == "LIGHT" and obj.data.type == "SPOT":
-        source, (cone, sides, radius, label) = "SPOT", _spot_cone(obj, settings)
+        source, (cone, sides, radius, label) = "SPOT", _spot_cone(obj, settings, units)
     elif obj.type == "EMPTY" and obj.empty_display_type == "CONE":
         source, (cone, sides, radius, label) = "EMPTY", _empty_cone(obj)
     else:
         kind = type_name(obj)
         raise NotACone(f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}")
-    units = units_of(depsgraph.scene if depsgraph is not None else None)
     return SceneCone(obj.name_full, source, cone, _matrix(obj), sides, radius,
                      _describe(label, cone, sides, units), obj, units)
 

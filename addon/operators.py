@@ -18,11 +18,12 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 from . import markers
 from .cones import (
     NotACone,
-    degrees_text,
+    angle_text,
     not_lines,
     read_cone,
     selection_sources,
     split_selection,
+    units_of,
 )
 from .lines import INSTANCES_SKIPPED, is_collection_instance, placed_by, read_lines
 from .properties import DEFAULT_COLLECTION, EMPTY_DISPLAY_TYPES, SharedOptions
@@ -253,9 +254,11 @@ of a mesh cone, a spot's or a cone empty's cone) and turn the override on, to ed
         limits = settings.bl_rna.properties["angle"]
         if not limits.hard_min <= cone.angle <= limits.hard_max:
             settings.is_cone = was_marked
-            self.report({"ERROR"}, f"{obj.name}'s half-angle {degrees_text(cone.angle)} is "
-                        f"outside what a marked cone holds ({degrees_text(limits.hard_min)} to "
-                        f"{degrees_text(limits.hard_max)}); "
+            units = units_of(context.scene)
+            self.report({"ERROR"}, f"{obj.name}'s half-angle {angle_text(cone.angle, units)} is "
+                        "outside what a marked cone holds "
+                        f"({angle_text(limits.hard_min, units)} to "
+                        f"{angle_text(limits.hard_max, units)}); "
                         + ("its marked cone is kept" if was_marked else "nothing was marked"))
             return {"CANCELLED"}
         settings.apex = cone.vertex

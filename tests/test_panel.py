@@ -9,7 +9,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import addon  # noqa: E402
-from addon.cones import length_text  # noqa: E402
+from addon.cones import BadCone, Units, angle_text, length_text, read_cone  # noqa: E402
 from addon.lines import MARKER_TAG  # noqa: E402
 from addon.panel import VIEW3D_PT_cone_hits, status_lines, status_text  # noqa: E402
 from tests import scenes  # noqa: E402
@@ -141,6 +141,32 @@ def test_status_line_gives_lengths_in_the_scenes_units(scene, units, lengths):
     assert bpy.ops.object.cone_hits_mark() == {"FINISHED"}
     assert status_text(cone, bpy.context.evaluated_depsgraph_get()).startswith(
         f"marked cone: half-angle 26.57°, height {height}, closed")
+
+
+def test_status_and_reports_give_angles_in_radians_in_a_scene_set_to_them(scene):
+    # Degrees whatever the scene: Blender's own fields showed the half-angle as 0.4636.
+    bpy.context.scene.unit_settings.system_rotation = "RADIANS"
+    cone = scenes.add_cone(scale=(3, 3, 1))
+    assert status_text(cone, bpy.context.evaluated_depsgraph_get()) == (
+        "mesh cone: 32 sides, half-angle 0.4636 rad, height 2 m, closed, "
+        "world half-angle 0.9828 rad")
+    flat = scenes.add_spot(spot_size=math.pi)
+    with pytest.raises(BadCone, match=r"not an acute cone \(spot size 3.142 rad\)"):
+        read_cone(flat, bpy.context.evaluated_depsgraph_get())
+    needle = scenes.add_cone("Needle", radius1=1e-4, depth=1000.0)
+    scenes.select(needle)
+    with pytest.raises(RuntimeError, match=r"half-angle 1e-07 rad is outside what a marked cone "
+                                           r"holds \(1e-06 rad to 1.570795 rad\)"):
+        bpy.ops.object.cone_hits_mark()
+
+
+@pytest.mark.parametrize(("angle", "text"), [
+    (math.atan(0.5), "0.4636 rad"), (-0.0, "0 rad"), (1e-9, "1e-09 rad"),
+    (math.pi / 2 - 1e-6, "1.570795 rad"), (math.pi / 2 - 1e-12, "1.570796326794 rad"),
+    (-(math.pi - 1e-5), "-3.14158 rad"), (math.pi / 2, "1.571 rad"),
+    (3.1415927410125732, "3.142 rad")])
+def test_angles_in_radians_never_read_as_a_right_or_straight_angle_they_are_not(angle, text):
+    assert angle_text(angle, Units(rotation="RADIANS")) == text
 
 
 @pytest.mark.parametrize(("value", "text"), [
