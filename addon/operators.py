@@ -236,31 +236,38 @@ of a mesh cone, a spot's or a cone empty's cone) and turn the override on, to ed
 
     def execute(self, context):
         obj = context.active_object
+        # (Reading Object.cone_hits creates the group: a refusal takes back one it made.)
+        had_settings = obj.is_property_set("cone_hits")
         settings = obj.cone_hits
         was_marked, settings.is_cone = settings.is_cone, False
+
+        def cancel():
+            settings.is_cone = was_marked
+            if not had_settings:
+                obj.property_unset("cone_hits")
+            return {"CANCELLED"}
+
         try:
             found = read_cone(obj, context.evaluated_depsgraph_get())
         except NotACone as exc:
-            settings.is_cone = was_marked
             # Marked, the object is a cone everywhere else (the panel says so): what failed is
             # only reading one from its geometry.
             self.report({"ERROR"}, f"{obj.name} is not a cone ({exc})" if not was_marked else
                         f"{obj.name} holds no cone to mark from ({exc}); its marked cone is kept")
-            return {"CANCELLED"}
+            return cancel()
         cone = found.cone
         # The settings' half-angle has limits (a field to type in), and the fit of a needle
         # cone is finer than its minimum: it was stored clamped, 10 times as wide as the mesh,
         # with a report of the mesh's angle.
         limits = settings.bl_rna.properties["angle"]
         if not limits.hard_min <= cone.angle <= limits.hard_max:
-            settings.is_cone = was_marked
             units = units_of(context.scene)
             self.report({"ERROR"}, f"{obj.name}'s half-angle {angle_text(cone.angle, units)} is "
                         "outside what a marked cone holds "
                         f"({angle_text(limits.hard_min, units)} to "
                         f"{angle_text(limits.hard_max, units)}); "
                         + ("its marked cone is kept" if was_marked else "nothing was marked"))
-            return {"CANCELLED"}
+            return cancel()
         settings.apex = cone.vertex
         settings.axis = cone.axis
         settings.angle = cone.angle

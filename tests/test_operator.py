@@ -698,6 +698,17 @@ def test_mark_as_cone_on_a_marked_non_cone_says_its_mark_is_kept():
     assert plain.cone_hits.is_cone and plain.cone_hits.angle == pytest.approx(0.5)
 
 
+def test_mark_as_cone_refused_leaves_no_settings_group_behind():
+    # Its settings group (an ID property, saved with the file) was made and kept on a refusal.
+    bpy.ops.mesh.primitive_cube_add()
+    bpy.ops.mesh.primitive_cone_add(radius1=1e-4, depth=1000.0)
+    for obj in bpy.context.scene.objects:
+        scenes.select(obj)
+        with pytest.raises(RuntimeError, match=r"is not a cone|outside what a marked cone holds"):
+            bpy.ops.object.cone_hits_mark()
+        assert not obj.is_property_set("cone_hits")
+
+
 def test_mark_as_cone_refuses_a_half_angle_the_settings_cannot_hold():
     # The settings' half-angle has a minimum: a needle cone's fit was stored clamped to it, a
     # marked cone 10 times as wide as the mesh, with a report giving the mesh's angle.
