@@ -128,7 +128,9 @@ def _real(item) -> bool:
 
 def _vector(value, name: str) -> np.ndarray:
     try:
-        vec = _floats(value, name).reshape(-1)
+        # A copy: a float64 array would otherwise be the caller's own (reshape makes a view), and a
+        # cone keeps its vertex, whose later change would leave the frame derived from it stale.
+        vec = _floats(value, name).reshape(-1).copy()
     except ValueError as exc:
         raise ValueError(f"{name} must be a 3-vector of numbers, "
                          f"got {reprlib.repr(value)}") from exc

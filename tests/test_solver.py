@@ -698,6 +698,17 @@ def test_cone_attributes_are_read_only(name, value):
     np.testing.assert_allclose(intersect(cone, (-3, 0, 1), (1, 0, 0)).t, [[2.5, 3.5]])
 
 
+def test_a_cone_does_not_follow_later_changes_to_the_callers_vertex_array():
+    # A float64 vertex was kept as a view of the caller's array: changing that array afterwards
+    # moved cone.vertex but not the frame the solver works in, and a line down the axis through
+    # either apex missed.
+    vertex = np.array([0.0, 0.0, 1.0])
+    cone = Cone(vertex, (0, 0, -1), ANGLE, 2.0)
+    vertex[0] = 100.0
+    np.testing.assert_array_equal(cone.vertex, [0, 0, 1])
+    np.testing.assert_allclose(intersect(cone, (0, 0, 5), (0, 0, -1)).t, [[4.0, 6.0]])
+
+
 def test_any_axis_length_is_normalised():
     for length in (1e-300, 1e-5, 1.0, 1e5, 1e300):
         cone = Cone((0, 0, 0), (0, 0, length), 0.5)
