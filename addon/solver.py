@@ -218,8 +218,23 @@ class Cone:
             k2 = self.slope * self.slope
             centre = min((1.0 + k2) * (height + h_min) / 2.0, height)
             self._sphere = (centre, math.sqrt(k2 * height * height + (height - centre) ** 2))
+        self._freeze()
+
+    def _freeze(self) -> None:
         for arr in (self._vertex, self._axis, self._frame, self._vertex_frame):
             arr.flags.writeable = False
+
+    # Pickling and copy.deepcopy rebuild the arrays writeable: the copy is frozen as the original
+    # is. Protocol 2's reduction (every slot, a subclass's own too, and its __dict__ if any)
+    # serves protocols 0 and 1 too, which refuse a class with __slots__ on their own.
+    def __reduce_ex__(self, protocol):
+        return super().__reduce_ex__(max(protocol, 2))
+
+    def __setstate__(self, state) -> None:
+        attrs, slots = state if isinstance(state, tuple) else (state, None)
+        for name, value in {**(attrs or {}), **(slots or {})}.items():
+            setattr(self, name, value)
+        self._freeze()
 
     @classmethod
     def from_rings(cls, centre1, radius1, centre2, radius2, capped=True) -> Cone:

@@ -10,7 +10,9 @@ that the floats the solver sees are off by ulps from the degenerate geometry the
 
 from __future__ import annotations
 
+import copy
 import math
+import pickle
 import warnings
 
 import numpy as np
@@ -698,6 +700,39 @@ def test_cone_attributes_are_read_only(name, value):
     np.testing.assert_allclose(intersect(cone, (-3, 0, 1), (1, 0, 0)).t, [[2.5, 3.5]])
 
 
+def _pickled(protocol):
+    return lambda obj: pickle.loads(pickle.dumps(obj, protocol))
+
+
+PROTOCOLS = range(pickle.HIGHEST_PROTOCOL + 1)
+
+
+@pytest.mark.parametrize("duplicate", [copy.copy, copy.deepcopy, *map(_pickled, PROTOCOLS)],
+                         ids=["copy", "deepcopy", *(f"pickle{p}" for p in PROTOCOLS)])
+def test_a_copied_or_pickled_cone_stays_read_only(duplicate):
+    # A deep copy or an unpickled cone had writeable arrays: cone.vertex[0] = 100 then moved
+    # the vertex the cone shows but not its frame (the attributes test above); pickle's
+    # protocols 0 and 1 refused the cone outright (a class with __slots__ and no __getstate__).
+    # A subclass keeps its own attributes (slots or __dict__) too.
+    cone = NamedCone((0, 0, 1), (0, 0, -1), ANGLE, 2.0, 0.5, capped=False)
+    cone.name, cone.note = "frustum", "open"
+    dup = duplicate(cone)
+    assert repr(dup) == repr(cone) and (dup.name, dup.note) == ("frustum", "open")
+    for name in ("vertex", "axis", "frame"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(dup, name)[0] = 100.0
+    lines = np.array([(-3, 0, 0), (0, 0, 5), (-3, 0, 0.5)]), np.array([1, 0, 0])
+    np.testing.assert_array_equal(intersect(dup, *lines).t, intersect(cone, *lines).t)
+
+
+class _SlottedCone(Cone):
+    __slots__ = ("name",)
+
+
+class NamedCone(_SlottedCone):  # (at module level: pickle finds classes by name)
+    pass
+
+
 def test_a_cone_does_not_follow_later_changes_to_the_callers_vertex_array():
     # A float64 vertex was kept as a view of the caller's array: changing that array afterwards
     # moved cone.vertex but not the frame the solver works in, and a line down the axis through
@@ -846,5 +881,5 @@ def test_inputs_are_not_modified():
     t_min = np.zeros(100)
     before = origins.copy(), directions.copy(), t_min.copy()
     intersect(Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0), origins, directions, t_min)
-    for arr, copy in zip((origins, directions, t_min), before, strict=True):
-        np.testing.assert_array_equal(arr, copy)
+    for arr, kept in zip((origins, directions, t_min), before, strict=True):
+        np.testing.assert_array_equal(arr, kept)
