@@ -109,7 +109,8 @@ def _floats(value, name: str, *, bools: bool = True) -> np.ndarray:
     """value as float64, refusing what numpy would turn into numbers silently: a string ("1.5",
     ["0", "0", "1"]), None (NaN, which made every row INVALID instead of an error) and complex
     values (whose imaginary part it drops with a warning), also among other numbers in a list
-    ([0, None], which numpy holds as objects); and bools, where bools is False."""
+    ([0, None], which numpy holds as objects); and bools, where bools is False. An int too large
+    for a float (10**400, held as an object) is refused too, rather than raising OverflowError."""
     if value is None or isinstance(value, (str, bytes)):
         raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}")
     try:
@@ -118,7 +119,7 @@ def _floats(value, name: str, *, bools: bool = True) -> np.ndarray:
                 or (arr.dtype.kind == "O" and not all(map(_real, arr.flat)))):
             raise TypeError(arr.dtype)
         return arr.astype(np.float64, copy=False)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}") from exc
 
 

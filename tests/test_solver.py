@@ -630,7 +630,8 @@ def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
 # Numpy and float() turn strings, None, complex values and bools
 # into numbers without a word: angle="0.5" was taken, t_min=None made every row INVALID, a
 # complex origin lost its imaginary part with only a warning, Cone(v, a, angle, 2.0, True) (capped
-# meant) made a frustum with h_min = 1, and capped="no" made a closed cone.
+# meant) made a frustum with h_min = 1, and capped="no" made a closed cone. An int no float holds
+# (10**400) raised OverflowError, not a ValueError naming the parameter.
 @pytest.mark.parametrize(("kwargs", "name"), [
     ({"angle": "0.5"}, "angle"), ({"angle": np.complex128(0.5)}, "angle"),
     ({"angle": True}, "angle"), ({"height": "2"}, "height"), ({"height": True}, "height"),
@@ -639,7 +640,9 @@ def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
     ({"capped": None}, "capped"), ({"capped": 2}, "capped"), ({"capped": 0.5}, "capped"),
     ({"angle": np.array(True)}, "angle"), ({"h_min": [True]}, "h_min"),
     ({"height": np.datetime64(2, "s")}, "height"),
-    ({"axis": np.array([0, "0", 1], dtype=object)}, "axis")])
+    ({"axis": np.array([0, "0", 1], dtype=object)}, "axis"),
+    ({"height": 10**400}, "height"), ({"angle": 10**400}, "angle"),
+    ({"vertex": (10**400, 0, 0)}, "vertex"), ({"axis": (0, 0, -(10**400))}, "axis")])
 def test_cone_parameters_that_are_not_numbers_or_flags_raise(kwargs, name):
     args = {"vertex": (0, 0, 0), "axis": (0, 0, 1), "angle": 0.5, "height": 2.0} | kwargs
     with pytest.raises(ValueError, match=name):
@@ -661,7 +664,10 @@ def test_capped_takes_any_truth_value_that_is_one(capped):
     ((-3, 0, 1), (1, 0, 0), 0.0, np.complex128(1), "t_max"),
     ([(-3, 0, 1), (-3, 0, 1)], (1, 0, 0), [0.0, None], 1.0, "t_min"),
     ((-3, None, 1), (1, 0, 0), 0.0, 1.0, "origins"),
-    (np.array([-3, "0", 1], dtype=object), (1, 0, 0), 0.0, 1.0, "origins")])
+    (np.array([-3, "0", 1], dtype=object), (1, 0, 0), 0.0, 1.0, "origins"),
+    ((-3, 0, 1), (1, 0, 0), 0.0, [10**400], "t_max"),
+    ((-3, 0, 1), (10**400, 0, 0), 0.0, 1.0, "directions"),
+    ([(-3, 0, 1), (-3, 0, 1)], (1, 0, 0), [0, -(10**400)], 1.0, "t_min")])
 def test_lines_and_ranges_that_are_not_numbers_raise(origins, directions, t_min, t_max, name):
     cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
     with warnings.catch_warnings():
