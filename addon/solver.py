@@ -93,6 +93,10 @@ _SAFETY = 32.0
 # lean tier, 150 in the exact ones, they contend for the GIL, and two were slower than one on
 # this 2-core machine.)
 _CHUNK = 16384
+# The exact tiers square heights: from about 1.3e154 (the root of the largest float) the squares
+# overflow, and lines through the apex of a cone that tall came back NONE. A finite height is
+# at most this (math.inf is the infinite cone); Blender's 32-bit lengths stay far below it.
+_MAX_HEIGHT = 1e150
 
 
 class Kind(IntEnum):
@@ -193,6 +197,9 @@ class Cone:
         h_min = _number(h_min, "h_min")
         if math.isnan(height) or height <= 0.0 or height == -math.inf:
             raise ValueError(f"height must be positive (math.inf: infinite), got {height!r}")
+        if _MAX_HEIGHT < height < math.inf:
+            raise ValueError(f"height must be at most {_MAX_HEIGHT:g} (math.inf: infinite), "
+                             f"got {height!r}")
         if not math.isfinite(h_min) or h_min < 0.0:
             raise ValueError(f"h_min must be finite and >= 0, got {h_min!r}")
         if h_min >= height:
@@ -902,7 +909,8 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
         along = gap * dz + dxx + dyy  # (q - centre) . d
         near2 = rho_q2 + gap * gap
         far2 = near2 - along * along
-        busy &= far2 <= (radius * (1.0 + 1e-6)) ** 2 + 1e3 * e_p * radius + 1e-12 * near2
+        wide = radius * (1.0 + 1e-6)  # (wide ** 2 raises OverflowError, from 1.3e154)
+        busy &= far2 <= wide * wide + 1e3 * e_p * radius + 1e-12 * near2
 
     out_kind[:] = np.where(valid, Kind.NONE, Kind.INVALID)
     out_count[:] = 0

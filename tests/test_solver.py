@@ -620,7 +620,8 @@ def test_degenerate_lines_survive_rounding_in_many_frames():
     ({"angle": math.pi / 2}, "angle"), ({"angle": -0.1}, "angle"), ({"angle": np.nan}, "angle"),
     ({"angle": "wide"}, "angle"), ({"height": 0.0}, "height"), ({"height": -1.0}, "height"),
     ({"height": np.nan}, "height"), ({"h_min": -0.1}, "h_min"), ({"h_min": np.inf}, "h_min"),
-    ({"h_min": 2.0}, "height"), ({"h_min": 3.0}, "height")])
+    ({"h_min": 2.0}, "height"), ({"h_min": 3.0}, "height"), ({"height": 1e155}, "height"),
+    ({"height": 1e300}, "height"), ({"height": np.finfo(float).max}, "height")])
 def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
     args = {"vertex": (0, 0, 0), "axis": (0, 0, 1), "angle": 0.5, "height": 2.0} | kwargs
     with pytest.raises(ValueError, match=name):
@@ -748,6 +749,21 @@ def test_a_cone_does_not_follow_later_changes_to_the_callers_vertex_array():
     vertex[0] = 100.0
     np.testing.assert_array_equal(cone.vertex, [0, 0, 1])
     np.testing.assert_allclose(intersect(cone, (0, 0, 5), (0, 0, -1)).t, [[4.0, 6.0]])
+
+
+@pytest.mark.parametrize("slope", [K, 1.34078e4])
+def test_the_tallest_finite_cone_keeps_its_apex_and_side(slope):
+    # Taller cones (height=1e300 meant as "very tall") raised OverflowError from 1e155 on, or
+    # from 1.3e308 took a line through the apex or across the side for no hit; they are refused
+    # now. At the largest height allowed, a base radius at the root of the largest float made
+    # the exact tiers' bounding sphere test raise OverflowError.
+    cone = Cone((0, 0, 0), (0, 0, 1), math.atan(slope), 1e150)
+    hits = intersect(cone, [(0, 0, 0), (-3 * slope, 0, 1), (0, 0, -1)], [(1, 1, 1), (1, 0, 0),
+                                                                          (0, 0, 1)])
+    np.testing.assert_array_equal(hits.kind, [Kind.TANGENT if slope < 1 else Kind.CROSSING,
+                                              Kind.CROSSING, Kind.CROSSING])
+    np.testing.assert_allclose(hits.t[1], [2 * slope, 4 * slope])
+    np.testing.assert_allclose(hits.t[2], [1.0, 1e150 + 1])
 
 
 def test_any_axis_length_is_normalised():
