@@ -248,10 +248,26 @@ class Cone:
     def from_rings(cls, centre1, radius1, centre2, radius2, capped=True) -> Cone:
         """The cone or frustum through two coaxial circles (as Blender's cone: radius1 at one end,
         radius2 at the other, either may be 0, not both equal)."""
-        c1, c2 = _vector(centre1, "centre1"), _vector(centre2, "centre2")
-        r1, r2 = _number(radius1, "radius1"), _number(radius2, "radius2")
-        if not (r1 >= 0.0 and r2 >= 0.0 and math.isfinite(r1) and math.isfinite(r2)):
-            raise ValueError(f"radii must be finite and >= 0, got {radius1!r}, {radius2!r}")
+        return cls._from_rings(centre1, radius1, centre2, radius2, capped,
+                               ("centre1", "radius1", "centre2", "radius2"))
+
+    @classmethod
+    def from_apex_base(cls, apex, base_centre, radius, capped=True) -> Cone:
+        """The finite cone with its apex, the centre of its base disk and the base radius."""
+        return cls._from_rings(base_centre, radius, apex, 0.0, capped,
+                               ("base_centre", "radius", "apex", None))
+
+    @classmethod
+    def _from_rings(cls, centre1, radius1, centre2, radius2, capped, names) -> Cone:
+        """from_rings(), its messages naming the caller's parameters (names: of the four, None
+        for a radius the caller does not give)."""
+        c1, c2 = _vector(centre1, names[0]), _vector(centre2, names[2])
+        r1, r2 = _number(radius1, names[1]), _number(radius2, names[3])
+        capped = _flag(capped, "capped")  # here, not as a cone the rings cannot make below
+        for r, name in ((r1, names[1]), (r2, names[3])):
+            if not (r >= 0.0 and math.isfinite(r)):
+                raise ValueError(f"{name} must be finite and >= 0, got {r!r}")
+        given = ", ".join(f"{name}={r!r}" for r, name in ((r1, names[1]), (r2, names[3])) if name)
         if r1 < r2:
             c1, c2, r1, r2 = c2, c1, r2, r1
         if r1 == 0.0:
@@ -259,19 +275,23 @@ class Cone:
         if r1 == r2:
             raise ValueError("equal radii make a cylinder, not a cone")
         span = c1 - c2
-        depth = math.sqrt(float(span @ span))
+        # hypot, not the root of span @ span: that underflows to 0 for centres 1e-170 apart and
+        # overflows for centres 1e160 apart, which are valid cones.
+        depth = math.hypot(*span)
         if depth == 0.0:
-            raise ValueError("the two circles must not share a centre")
+            raise ValueError(f"{names[0]} and {names[2]} must differ: the circles share a centre")
         # Similar triangles: the apex lies beyond the small circle at r2 / (r1 - r2) of the depth.
         vertex = c2 - span * (r2 / (r1 - r2))
-        height = depth * r1 / (r1 - r2)
-        return cls(vertex, span, math.atan2(r1 - r2, depth), height=height,
-                   h_min=height - depth if r2 > 0.0 else 0.0, capped=capped)
-
-    @classmethod
-    def from_apex_base(cls, apex, base_centre, radius, capped=True) -> Cone:
-        """The finite cone with its apex, the centre of its base disk and the base radius."""
-        return cls.from_rings(base_centre, radius, apex, 0.0, capped=capped)
+        height = depth * (r1 / (r1 - r2))  # (depth * r1 first would overflow sooner)
+        try:
+            return cls(vertex, span, math.atan2(r1 - r2, depth), height=height,
+                       h_min=height - depth if r2 > 0.0 else 0.0, capped=capped)
+        except ValueError as exc:
+            # Each parameter is fine, but the cone they make is not one in float64 (a half-angle
+            # that rounds to pi/2 or to 0, a height beyond the largest, centres whose difference
+            # overflows): say so in the caller's terms, not as an angle or axis never given.
+            raise ValueError(f"{given} with {names[0]} and {names[2]} {depth!r} apart make no "
+                             f"cone in float64: {exc}") from exc
 
     @property
     def vertex(self) -> np.ndarray:

@@ -891,10 +891,36 @@ def test_frustum_from_its_rings():
 
 @pytest.mark.parametrize(("args", "match"), [
     (((0, 0, 0), 1.0, (0, 0, 1), 1.0), "cylinder"), (((0, 0, 0), 1.0, (0, 0, 0), 0.0), "centre"),
-    (((0, 0, 0), -1.0, (0, 0, 1), 0.0), "radii")])
+    (((0, 0, 0), -1.0, (0, 0, 1), 0.0), "radius1"),
+    (((0, 0, 0), 1.0, (0, 0, 1), np.nan), "radius2")])
 def test_bad_rings_raise(args, match):
     with pytest.raises(ValueError, match=match):
         Cone.from_rings(*args)
+
+
+# Rings that are fine one by one but make no float64 cone were refused as an angle or an axis
+# the caller never gave ("angle ... got 1.5707963267948966"); from_apex_base's radius was
+# "radii" and its apex "the two circles".
+@pytest.mark.parametrize(("make", "match"), [
+    (lambda: Cone.from_rings((0, 0, 0), 1e300, (0, 0, 1), 0.0), r"radius1=1e\+300, radius2=0"),
+    (lambda: Cone.from_rings((0, 0, 0), 1e308, (0, 0, 1e-10), 1.7e308),
+     r"radius1=1e\+308, radius2=1.7e\+308 with centre1 and centre2 1e-10 apart"),
+    (lambda: Cone.from_rings((1e200, 0, 0), 1e199, (-1e200, 0, 0), 0.0), r"2e\+200 apart.*height"),
+    (lambda: Cone.from_apex_base((0, 0, 1), (0, 0, 0), 1e300), r"radius=1e\+300 with base_centre"),
+    (lambda: Cone.from_apex_base((0, 0, 1), (0, 0, 0), -1.0), "radius must"),
+    (lambda: Cone.from_apex_base((0, 0, 1), (0, 0, 1), 1.0), "base_centre and apex"),
+    (lambda: Cone.from_rings((0, 0, 0), 1.0, (0, 0, 1), 0.0, capped="no"), "^capped must")])
+def test_rings_that_make_no_cone_are_refused_in_the_callers_terms(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_rings_close_together_make_a_cone():
+    # The depth was the root of span @ span, which underflows: centres 1e-170 apart were taken
+    # for one ("the two circles must not share a centre"), although Cone takes such a cone.
+    cone = Cone.from_rings((0, 0, 0), 1e-170, (0, 0, 1e-170), 0.0)
+    np.testing.assert_array_equal(cone.vertex, [0, 0, 1e-170])
+    assert (cone.angle, cone.height) == (pytest.approx(math.pi / 4), 1e-170)
 
 
 def test_inputs_are_not_modified():
