@@ -373,9 +373,12 @@ class Hits:
     @property
     def points(self) -> np.ndarray:
         if self._points is None:
+            # In place: origins + t * directions would hold a second (N, 2, 3) array for the
+            # product (0.5 GB more at 10M lines). The sum is the same either way round.
             with np.errstate(invalid="ignore"):
-                self._points = (self._origins[:, None, :]
-                                + self.t[:, :, None] * self._directions[:, None, :])
+                points = np.multiply(self.t[:, :, None], self._directions[:, None, :])
+                points += self._origins[:, None, :]
+            self._points = points
         return self._points
 
     def __len__(self) -> int:

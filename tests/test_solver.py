@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import math
 import pickle
+import tracemalloc
 import warnings
 
 import numpy as np
@@ -865,6 +866,21 @@ def test_points_are_origins_plus_t_directions():
     np.testing.assert_allclose(hits.points[0], [[-0.5, 0, 1], [0.5, 0, 1]])
     np.testing.assert_allclose(hits.points[1, 0], [0, 0.5, 1])
     assert np.isnan(hits.points[1, 1]).all() and np.isnan(hits.points[2]).all()
+
+
+def test_points_need_no_more_memory_than_their_own_array():
+    # origins + t * directions held the product as a second (N, 2, 3) array: twice the memory
+    # of the points (0.5 GB more at 10M lines).
+    n = 200_000
+    hits = intersect(Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0), (-3, 0, 1), np.ones((n, 3)))
+    tracemalloc.start()
+    try:
+        points = hits.points
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 1.2 * points.nbytes
+    np.testing.assert_array_equal(points, [-3, 0, 1] + hits.t[:, :, None] * np.ones(3))
 
 
 def test_a_single_line_gives_one_row():
