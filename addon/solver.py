@@ -120,15 +120,16 @@ def _floats(value, name: str, *, bools: bool = True) -> np.ndarray:
     try:
         arr = np.asarray(value)
         if (arr.dtype.kind not in ("biufO" if bools else "iufO")
-                or (arr.dtype.kind == "O" and not all(map(_real, arr.flat)))):
+                or (arr.dtype.kind == "O" and not all(_real(item, bools) for item in arr.flat))):
             raise TypeError(arr.dtype)
         return arr.astype(np.float64, copy=False)
     except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}") from exc
 
 
-def _real(item) -> bool:
-    return not (item is None or isinstance(item, (str, bytes, complex, np.complexfloating)))
+def _real(item, bools: bool) -> bool:
+    return not (item is None or isinstance(item, (str, bytes, complex, np.complexfloating))
+                or (not bools and isinstance(item, (bool, np.bool_))))
 
 
 def _vector(value, name: str) -> np.ndarray:

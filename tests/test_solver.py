@@ -633,7 +633,8 @@ def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
 # into numbers without a word: angle="0.5" was taken, t_min=None made every row INVALID, a
 # complex origin lost its imaginary part with only a warning, Cone(v, a, angle, 2.0, True) (capped
 # meant) made a frustum with h_min = 1, and capped="no" made a closed cone. An int no float holds
-# (10**400) raised OverflowError, not a ValueError naming the parameter.
+# (10**400) raised OverflowError, not a ValueError naming the parameter; a bool in an object
+# array (np.array([True], dtype=object)) was an angle of 1 rad.
 @pytest.mark.parametrize(("kwargs", "name"), [
     ({"angle": "0.5"}, "angle"), ({"angle": np.complex128(0.5)}, "angle"),
     ({"angle": True}, "angle"), ({"height": "2"}, "height"), ({"height": True}, "height"),
@@ -641,6 +642,8 @@ def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
     ({"axis": ("0", "0", "1")}, "axis"), ({"capped": "no"}, "capped"),
     ({"capped": None}, "capped"), ({"capped": 2}, "capped"), ({"capped": 0.5}, "capped"),
     ({"angle": np.array(True)}, "angle"), ({"h_min": [True]}, "h_min"),
+    ({"angle": np.array([True], dtype=object)}, "angle"),
+    ({"h_min": np.array([np.True_], dtype=object)}, "h_min"),
     ({"height": np.datetime64(2, "s")}, "height"),
     ({"axis": np.array([0, "0", 1], dtype=object)}, "axis"),
     ({"height": 10**400}, "height"), ({"angle": 10**400}, "angle"),
