@@ -114,7 +114,9 @@ def _floats(value, name: str, *, bools: bool = True) -> np.ndarray:
     ["0", "0", "1"]), None (NaN, which made every row INVALID instead of an error) and complex
     values (whose imaginary part it drops with a warning), also among other numbers in a list
     ([0, None], which numpy holds as objects); and bools, where bools is False. An int too large
-    for a float (10**400, held as an object) is refused too, rather than raising OverflowError."""
+    for a float (10**400, held as an object) is refused too, rather than raising OverflowError.
+    A masked array's masked entries are missing: NaN (an INVALID row, a non-finite parameter),
+    not the numbers numpy would read from under the mask."""
     if value is None or isinstance(value, (str, bytes)):
         raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}")
     try:
@@ -122,9 +124,12 @@ def _floats(value, name: str, *, bools: bool = True) -> np.ndarray:
         if (arr.dtype.kind not in ("biufO" if bools else "iufO")
                 or (arr.dtype.kind == "O" and not all(_real(item, bools) for item in arr.flat))):
             raise TypeError(arr.dtype)
-        return arr.astype(np.float64, copy=False)
+        arr = arr.astype(np.float64, copy=False)
     except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}") from exc
+    if np.ma.is_masked(value):
+        arr = np.where(np.ma.getmaskarray(value), np.nan, arr)
+    return arr
 
 
 def _real(item, bools: bool) -> bool:
@@ -421,10 +426,10 @@ def intersect(cone: Cone, origins, directions, t_min=-math.inf, t_max=math.inf) 
 
     origins, directions: shape (3,) or (N, 3) (a (3,) one is shared by all rows); directions of
     any non-zero length. t_min, t_max: scalars or (N,) arrays (segments 0..1, rays 0..inf).
-    Default: the whole line. Rows with a zero direction, a NaN or infinite origin or direction,
-    or a NaN, reversed or empty range ([inf, inf] or [-inf, -inf] holds no real t), and rows
-    with a hit whose t overflows (a direction of subnormal length), come back as Kind.INVALID
-    with count 0; they never raise and never disturb other rows.
+    Default: the whole line. Rows with a zero direction, a NaN (or masked) or infinite origin or
+    direction, or a NaN, reversed or empty range ([inf, inf] or [-inf, -inf] holds no real t),
+    and rows with a hit whose t overflows (a direction of subnormal length), come back as
+    Kind.INVALID with count 0; they never raise and never disturb other rows.
     """
     return _intersect(cone, origins, directions, t_min, t_max)
 

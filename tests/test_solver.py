@@ -825,6 +825,22 @@ def test_invalid_rows_do_not_disturb_their_neighbours():
     np.testing.assert_allclose(hits.t[9] * 1e200, [2.5, 3.5])
 
 
+def test_masked_entries_are_missing_not_the_numbers_under_the_mask():
+    # np.asarray drops a mask: masked rows were solved from whatever lay under it (and a masked
+    # t_max, np.ma.masked, read as 0). A masked entry is NaN: its row is INVALID.
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    lines = np.array([(-3, 0, 1)] * 4, dtype=float)
+    origins = np.ma.masked_array(lines, [(0, 0, 0), (0, 1, 0), (0, 0, 0), (0, 0, 0)])
+    directions = np.ma.masked_array([(1.0, 0, 0)] * 4, [(0, 0, 0), (0, 0, 0), (1, 0, 0), (0, 0, 0)])
+    t_max = np.ma.masked_array([INF, INF, INF, INF], [0, 0, 0, 1])
+    hits = intersect(cone, origins, directions, 0.0, t_max)
+    np.testing.assert_array_equal(hits.kind, [Kind.CROSSING] + [Kind.INVALID] * 3)
+    np.testing.assert_allclose(hits.t[0], [2.5, 3.5])
+    assert intersect(cone, lines[0], (1, 0, 0), 0.0, np.ma.masked).kind[0] == Kind.INVALID
+    with pytest.raises(ValueError, match="vertex"):
+        Cone(np.ma.masked_array([0.0, 0, 1], [1, 0, 0]), (0, 0, 1), ANGLE)
+
+
 def test_a_hit_whose_t_overflows_is_invalid_not_at_infinity():
     # A direction of subnormal length puts a hit 1e310 along it: no float is its t, and
     # CROSSING at [inf, inf] read as two hits at an open end. A t that still fits stays.
