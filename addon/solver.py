@@ -376,6 +376,11 @@ class Hits:
         self._directions = directions
         self._points = None
 
+    def __reduce_ex__(self, protocol):
+        # Pickle's protocols 0 and 1 refuse a class with __slots__; protocol 2's reduction (every
+        # slot) serves them too, as for Cone.
+        return super().__reduce_ex__(max(protocol, 2))
+
     @property
     def points(self) -> np.ndarray:
         if self._points is None:

@@ -736,6 +736,16 @@ def test_a_copied_or_pickled_cone_stays_read_only(duplicate):
     np.testing.assert_array_equal(intersect(dup, *lines).t, intersect(cone, *lines).t)
 
 
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_hits_pickle_with_every_protocol(protocol):
+    # Protocols 0 and 1 refused Hits (a class with __slots__ and no __getstate__).
+    hits = intersect(Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0), [(-3, 0, 1), (0, 0, 5)], (1, 0, 0))
+    dup = _pickled(protocol)(hits)
+    for name in ("t", "count", "kind", "points"):
+        np.testing.assert_array_equal(getattr(dup, name), getattr(hits, name))
+    assert repr(dup) == repr(hits)
+
+
 class _SlottedCone(Cone):
     __slots__ = ("name",)
 
