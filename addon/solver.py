@@ -93,7 +93,10 @@ _SAFETY = 32.0
 # lean tier, 150 in the exact ones, they contend for the GIL, and two were slower than one on
 # this 2-core machine.)
 _CHUNK = 16384
-_MAX_SIZE = 1e300  # of a finite cone (see Cone)
+# The exact tiers square heights: from about 1.3e154 (the root of the largest float) the squares
+# overflow, and lines through the apex of a cone that tall came back NONE. A finite height is
+# at most this (math.inf is the infinite cone); Blender's 32-bit lengths stay far below it.
+_MAX_HEIGHT = 1e150
 
 
 class Kind(IntEnum):
@@ -110,26 +113,35 @@ def _floats(value, name: str, *, bools: bool = True) -> np.ndarray:
     """value as float64, refusing what numpy would turn into numbers silently: a string ("1.5",
     ["0", "0", "1"]), None (NaN, which made every row INVALID instead of an error) and complex
     values (whose imaginary part it drops with a warning), also among other numbers in a list
-    ([0, None], which numpy holds as objects); and bools, where bools is False."""
+    ([0, None], which numpy holds as objects); and bools, where bools is False. An int too large
+    for a float (10**400, held as an object) is refused too, rather than raising OverflowError.
+    A masked array's masked entries are missing: NaN (an INVALID row, a non-finite parameter),
+    not the numbers numpy would read from under the mask."""
     if value is None or isinstance(value, (str, bytes)):
         raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}")
     try:
         arr = np.asarray(value)
         if (arr.dtype.kind not in ("biufO" if bools else "iufO")
-                or (arr.dtype.kind == "O" and not all(map(_real, arr.flat)))):
+                or (arr.dtype.kind == "O" and not all(_real(item, bools) for item in arr.flat))):
             raise TypeError(arr.dtype)
-        return arr.astype(np.float64, copy=False)
-    except (TypeError, ValueError) as exc:
+        arr = arr.astype(np.float64, copy=False)
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"{name} must be numbers, got {reprlib.repr(value)}") from exc
+    if np.ma.is_masked(value):
+        arr = np.where(np.ma.getmaskarray(value), np.nan, arr)
+    return arr
 
 
-def _real(item) -> bool:
-    return not (item is None or isinstance(item, (str, bytes, complex, np.complexfloating)))
+def _real(item, bools: bool) -> bool:
+    return not (item is None or isinstance(item, (str, bytes, complex, np.complexfloating))
+                or (not bools and isinstance(item, (bool, np.bool_))))
 
 
 def _vector(value, name: str) -> np.ndarray:
     try:
-        vec = _floats(value, name).reshape(-1)
+        # A copy: a float64 array would otherwise be the caller's own (reshape makes a view), and a
+        # cone keeps its vertex, whose later change would leave the frame derived from it stale.
+        vec = _floats(value, name).reshape(-1).copy()
     except ValueError as exc:
         raise ValueError(f"{name} must be a 3-vector of numbers, "
                          f"got {reprlib.repr(value)}") from exc
@@ -191,17 +203,14 @@ class Cone:
         h_min = _number(h_min, "h_min")
         if math.isnan(height) or height <= 0.0 or height == -math.inf:
             raise ValueError(f"height must be positive (math.inf: infinite), got {height!r}")
+        if _MAX_HEIGHT < height < math.inf:
+            raise ValueError(f"height must be at most {_MAX_HEIGHT:g} (math.inf: infinite), "
+                             f"got {height!r}")
         if not math.isfinite(h_min) or h_min < 0.0:
             raise ValueError(f"h_min must be finite and >= 0, got {h_min!r}")
         if h_min >= height:
             raise ValueError(f"height must be greater than h_min, got height={height!r}, "
                              f"h_min={h_min!r}")
-        # The squares of a cap's coordinates overflow from about 1e306 (wrong answers, not an
-        # exception): a finite cone is held to 1e300 in height and base radius.
-        if math.isfinite(height) and height * max(1.0, math.tan(angle)) > _MAX_SIZE:
-            raise ValueError(f"height must be math.inf or give a cone at most {_MAX_SIZE:g} "
-                             f"high and wide, got {height!r} (base radius "
-                             f"{height * math.tan(angle):.3g})")
         self._vertex = vertex
         self._axis = axis
         self._angle = angle
@@ -222,57 +231,73 @@ class Cone:
             # The smallest sphere about the axis through both rims (or the base rim alone).
             k2 = self.slope * self.slope
             centre = min((1.0 + k2) * (height + h_min) / 2.0, height)
-            radius = math.hypot(self.slope * height, height - centre)
-            # Only a speed-up: a sphere whose square would overflow (a height of 1e160) culls
-            # nothing anyway.
-            if radius < 1e150:
-                self._sphere = (centre, radius)
+            self._sphere = (centre, math.sqrt(k2 * height * height + (height - centre) ** 2))
+        self._freeze()
+
+    def _freeze(self) -> None:
         for arr in (self._vertex, self._axis, self._frame, self._vertex_frame):
             arr.flags.writeable = False
+
+    # Pickling and copy.deepcopy rebuild the arrays writeable: the copy is frozen as the original
+    # is. Protocol 2's reduction (every slot, a subclass's own too, and its __dict__ if any)
+    # serves protocols 0 and 1 too, which refuse a class with __slots__ on their own.
+    def __reduce_ex__(self, protocol):
+        return super().__reduce_ex__(max(protocol, 2))
+
+    def __setstate__(self, state) -> None:
+        attrs, slots = state if isinstance(state, tuple) else (state, None)
+        for name, value in {**(attrs or {}), **(slots or {})}.items():
+            setattr(self, name, value)
+        self._freeze()
 
     @classmethod
     def from_rings(cls, centre1, radius1, centre2, radius2, capped=True) -> Cone:
         """The cone or frustum through two coaxial circles (as Blender's cone: radius1 at one end,
         radius2 at the other, either may be 0, not both equal)."""
-        c1, c2 = _vector(centre1, "centre1"), _vector(centre2, "centre2")
-        r1, r2 = _number(radius1, "radius1"), _number(radius2, "radius2")
-        if not (r1 >= 0.0 and r2 >= 0.0 and math.isfinite(r1) and math.isfinite(r2)):
-            raise ValueError(f"radii must be finite and >= 0, got {radius1!r}, {radius2!r}")
+        return cls._from_rings(centre1, radius1, centre2, radius2, capped,
+                               ("centre1", "radius1", "centre2", "radius2"))
+
+    @classmethod
+    def from_apex_base(cls, apex, base_centre, radius, capped=True) -> Cone:
+        """The finite cone with its apex, the centre of its base disk and the base radius."""
+        return cls._from_rings(base_centre, radius, apex, 0.0, capped,
+                               ("base_centre", "radius", "apex", None))
+
+    @classmethod
+    def _from_rings(cls, centre1, radius1, centre2, radius2, capped, names) -> Cone:
+        """from_rings(), its messages naming the caller's parameters (names: of the four, None
+        for a radius the caller does not give)."""
+        c1, c2 = _vector(centre1, names[0]), _vector(centre2, names[2])
+        r1, r2 = _number(radius1, names[1]), _number(radius2, names[3])
+        capped = _flag(capped, "capped")  # here, not as a cone the rings cannot make below
+        for r, name in ((r1, names[1]), (r2, names[3])):
+            if not (r >= 0.0 and math.isfinite(r)):
+                raise ValueError(f"{name} must be finite and >= 0, got {r!r}")
+        given = ", ".join(f"{name}={r!r}" for r, name in ((r1, names[1]), (r2, names[3])) if name)
         if r1 < r2:
             c1, c2, r1, r2 = c2, c1, r2, r1
         if r1 == 0.0:
             raise ValueError("radii are both 0: a cone needs a base of non-zero radius")
         if r1 == r2:
             raise ValueError("equal radii make a cylinder, not a cone")
-        with np.errstate(over="ignore"):
-            span = c1 - c2
-        # (hypot: the sum of squares under- or overflows for circles 1e-160 or 1e160 apart.)
-        depth = math.hypot(*span.tolist())
+        span = c1 - c2
+        # hypot, not the root of span @ span: that underflows to 0 for centres 1e-170 apart and
+        # overflows for centres 1e160 apart, which are valid cones.
+        depth = math.hypot(*span)
         if depth == 0.0:
-            raise ValueError("the two circles must not share a centre")
-        if not math.isfinite(depth):
-            raise ValueError("the two circles' centres are too far apart: their distance "
-                             "overflows")
-        rings = f"radii {reprlib.repr(r1)} and {reprlib.repr(r2)} at {reprlib.repr(depth)} apart"
-        angle = math.atan2(r1 - r2, depth)
-        if not 0.0 < angle < math.pi / 2:
-            raise ValueError(f"{rings} make a half-angle that rounds to {angle!r} rad: a cone "
-                             "needs one in (0, pi/2)")
+            raise ValueError(f"{names[0]} and {names[2]} must differ: the circles share a centre")
         # Similar triangles: the apex lies beyond the small circle at r2 / (r1 - r2) of the depth.
-        # (The ratios first: depth * r1 underflows for tiny cones, the ratios never do.)
-        with np.errstate(over="ignore"):
-            vertex = c2 - span * (r2 / (r1 - r2))
-        height = depth * (r1 / (r1 - r2))
+        vertex = c2 - span * (r2 / (r1 - r2))
+        height = depth * (r1 / (r1 - r2))  # (depth * r1 first would overflow sooner)
         try:
-            return cls(vertex, span, angle, height=height,
+            return cls(vertex, span, math.atan2(r1 - r2, depth), height=height,
                        h_min=height - depth if r2 > 0.0 else 0.0, capped=capped)
-        except ValueError as exc:  # (its apex or height overflows: name the caller's inputs)
-            raise ValueError(f"{rings} make no cone in floating point ({exc})") from None
-
-    @classmethod
-    def from_apex_base(cls, apex, base_centre, radius, capped=True) -> Cone:
-        """The finite cone with its apex, the centre of its base disk and the base radius."""
-        return cls.from_rings(base_centre, radius, apex, 0.0, capped=capped)
+        except ValueError as exc:
+            # Each parameter is fine, but the cone they make is not one in float64 (a half-angle
+            # that rounds to pi/2 or to 0, a height beyond the largest, centres whose difference
+            # overflows): say so in the caller's terms, not as an angle or axis never given.
+            raise ValueError(f"{given} with {names[0]} and {names[2]} {depth!r} apart make no "
+                             f"cone in float64: {exc}") from exc
 
     @property
     def vertex(self) -> np.ndarray:
@@ -351,12 +376,20 @@ class Hits:
         self._directions = directions
         self._points = None
 
+    def __reduce_ex__(self, protocol):
+        # Pickle's protocols 0 and 1 refuse a class with __slots__; protocol 2's reduction (every
+        # slot) serves them too, as for Cone.
+        return super().__reduce_ex__(max(protocol, 2))
+
     @property
     def points(self) -> np.ndarray:
         if self._points is None:
+            # In place: origins + t * directions would hold a second (N, 2, 3) array for the
+            # product (0.5 GB more at 10M lines). The sum is the same either way round.
             with np.errstate(invalid="ignore"):
-                self._points = (self._origins[:, None, :]
-                                + self.t[:, :, None] * self._directions[:, None, :])
+                points = np.multiply(self.t[:, :, None], self._directions[:, None, :])
+                points += self._origins[:, None, :]
+            self._points = points
         return self._points
 
     def __len__(self) -> int:
@@ -398,10 +431,10 @@ def intersect(cone: Cone, origins, directions, t_min=-math.inf, t_max=math.inf) 
 
     origins, directions: shape (3,) or (N, 3) (a (3,) one is shared by all rows); directions of
     any non-zero length. t_min, t_max: scalars or (N,) arrays (segments 0..1, rays 0..inf).
-    Default: the whole line. Rows with a zero direction, a NaN or infinite origin or direction,
-    or a NaN, reversed or empty range ([inf, inf] or [-inf, -inf] holds no real t), and rows
-    with a hit whose t overflows (a direction of subnormal length), come back as Kind.INVALID
-    with count 0; they never raise and never disturb other rows.
+    Default: the whole line. Rows with a zero direction, a NaN (or masked) or infinite origin or
+    direction, or a NaN, reversed or empty range ([inf, inf] or [-inf, -inf] holds no real t),
+    and rows with a hit whose t overflows (a direction of subnormal length), come back as
+    Kind.INVALID with count 0; they never raise and never disturb other rows.
     """
     return _intersect(cone, origins, directions, t_min, t_max)
 
@@ -910,7 +943,8 @@ def _solve(cone, p, d, t_lo, t_hi, out_t, out_count, out_kind) -> None:
         along = gap * dz + dxx + dyy  # (q - centre) . d
         near2 = rho_q2 + gap * gap
         far2 = near2 - along * along
-        busy &= far2 <= (radius * (1.0 + 1e-6)) ** 2 + 1e3 * e_p * radius + 1e-12 * near2
+        wide = radius * (1.0 + 1e-6)  # (wide ** 2 raises OverflowError, from 1.3e154)
+        busy &= far2 <= wide * wide + 1e3 * e_p * radius + 1e-12 * near2
 
     out_kind[:] = np.where(valid, Kind.NONE, Kind.INVALID)
     out_count[:] = 0

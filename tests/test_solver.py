@@ -10,13 +10,15 @@ that the floats the solver sees are off by ulps from the degenerate geometry the
 
 from __future__ import annotations
 
+import copy
 import math
+import pickle
+import tracemalloc
 import warnings
 
 import numpy as np
 import pytest
 
-from addon import solver
 from addon.solver import Cone, Kind, intersect
 
 K = 0.5
@@ -619,8 +621,8 @@ def test_degenerate_lines_survive_rounding_in_many_frames():
     ({"angle": math.pi / 2}, "angle"), ({"angle": -0.1}, "angle"), ({"angle": np.nan}, "angle"),
     ({"angle": "wide"}, "angle"), ({"height": 0.0}, "height"), ({"height": -1.0}, "height"),
     ({"height": np.nan}, "height"), ({"h_min": -0.1}, "h_min"), ({"h_min": np.inf}, "h_min"),
-    ({"h_min": 2.0}, "height"), ({"h_min": 3.0}, "height"), ({"height": 1e301}, "height"),
-    ({"angle": math.pi / 2 - 1e-6, "height": 1e295}, "height")])
+    ({"h_min": 2.0}, "height"), ({"h_min": 3.0}, "height"), ({"height": 1e155}, "height"),
+    ({"height": 1e300}, "height"), ({"height": np.finfo(float).max}, "height")])
 def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
     args = {"vertex": (0, 0, 0), "axis": (0, 0, 1), "angle": 0.5, "height": 2.0} | kwargs
     with pytest.raises(ValueError, match=name):
@@ -630,7 +632,9 @@ def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
 # Numpy and float() turn strings, None, complex values and bools
 # into numbers without a word: angle="0.5" was taken, t_min=None made every row INVALID, a
 # complex origin lost its imaginary part with only a warning, Cone(v, a, angle, 2.0, True) (capped
-# meant) made a frustum with h_min = 1, and capped="no" made a closed cone.
+# meant) made a frustum with h_min = 1, and capped="no" made a closed cone. An int no float holds
+# (10**400) raised OverflowError, not a ValueError naming the parameter; a bool in an object
+# array (np.array([True], dtype=object)) was an angle of 1 rad.
 @pytest.mark.parametrize(("kwargs", "name"), [
     ({"angle": "0.5"}, "angle"), ({"angle": np.complex128(0.5)}, "angle"),
     ({"angle": True}, "angle"), ({"height": "2"}, "height"), ({"height": True}, "height"),
@@ -638,8 +642,12 @@ def test_bad_cone_parameters_raise_naming_the_parameter(kwargs, name):
     ({"axis": ("0", "0", "1")}, "axis"), ({"capped": "no"}, "capped"),
     ({"capped": None}, "capped"), ({"capped": 2}, "capped"), ({"capped": 0.5}, "capped"),
     ({"angle": np.array(True)}, "angle"), ({"h_min": [True]}, "h_min"),
+    ({"angle": np.array([True], dtype=object)}, "angle"),
+    ({"h_min": np.array([np.True_], dtype=object)}, "h_min"),
     ({"height": np.datetime64(2, "s")}, "height"),
-    ({"axis": np.array([0, "0", 1], dtype=object)}, "axis")])
+    ({"axis": np.array([0, "0", 1], dtype=object)}, "axis"),
+    ({"height": 10**400}, "height"), ({"angle": 10**400}, "angle"),
+    ({"vertex": (10**400, 0, 0)}, "vertex"), ({"axis": (0, 0, -(10**400))}, "axis")])
 def test_cone_parameters_that_are_not_numbers_or_flags_raise(kwargs, name):
     args = {"vertex": (0, 0, 0), "axis": (0, 0, 1), "angle": 0.5, "height": 2.0} | kwargs
     with pytest.raises(ValueError, match=name):
@@ -661,7 +669,10 @@ def test_capped_takes_any_truth_value_that_is_one(capped):
     ((-3, 0, 1), (1, 0, 0), 0.0, np.complex128(1), "t_max"),
     ([(-3, 0, 1), (-3, 0, 1)], (1, 0, 0), [0.0, None], 1.0, "t_min"),
     ((-3, None, 1), (1, 0, 0), 0.0, 1.0, "origins"),
-    (np.array([-3, "0", 1], dtype=object), (1, 0, 0), 0.0, 1.0, "origins")])
+    (np.array([-3, "0", 1], dtype=object), (1, 0, 0), 0.0, 1.0, "origins"),
+    ((-3, 0, 1), (1, 0, 0), 0.0, [10**400], "t_max"),
+    ((-3, 0, 1), (10**400, 0, 0), 0.0, 1.0, "directions"),
+    ([(-3, 0, 1), (-3, 0, 1)], (1, 0, 0), [0, -(10**400)], 1.0, "t_min")])
 def test_lines_and_ranges_that_are_not_numbers_raise(origins, directions, t_min, t_max, name):
     cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
     with warnings.catch_warnings():
@@ -698,6 +709,75 @@ def test_cone_attributes_are_read_only(name, value):
     with pytest.raises(AttributeError):
         setattr(cone, name, value)
     np.testing.assert_allclose(intersect(cone, (-3, 0, 1), (1, 0, 0)).t, [[2.5, 3.5]])
+
+
+def _pickled(protocol):
+    return lambda obj: pickle.loads(pickle.dumps(obj, protocol))
+
+
+PROTOCOLS = range(pickle.HIGHEST_PROTOCOL + 1)
+
+
+@pytest.mark.parametrize("duplicate", [copy.copy, copy.deepcopy, *map(_pickled, PROTOCOLS)],
+                         ids=["copy", "deepcopy", *(f"pickle{p}" for p in PROTOCOLS)])
+def test_a_copied_or_pickled_cone_stays_read_only(duplicate):
+    # A deep copy or an unpickled cone had writeable arrays: cone.vertex[0] = 100 then moved
+    # the vertex the cone shows but not its frame (the attributes test above); pickle's
+    # protocols 0 and 1 refused the cone outright (a class with __slots__ and no __getstate__).
+    # A subclass keeps its own attributes (slots or __dict__) too.
+    cone = NamedCone((0, 0, 1), (0, 0, -1), ANGLE, 2.0, 0.5, capped=False)
+    cone.name, cone.note = "frustum", "open"
+    dup = duplicate(cone)
+    assert repr(dup) == repr(cone) and (dup.name, dup.note) == ("frustum", "open")
+    for name in ("vertex", "axis", "frame"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(dup, name)[0] = 100.0
+    lines = np.array([(-3, 0, 0), (0, 0, 5), (-3, 0, 0.5)]), np.array([1, 0, 0])
+    np.testing.assert_array_equal(intersect(dup, *lines).t, intersect(cone, *lines).t)
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_hits_pickle_with_every_protocol(protocol):
+    # Protocols 0 and 1 refused Hits (a class with __slots__ and no __getstate__).
+    hits = intersect(Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0), [(-3, 0, 1), (0, 0, 5)], (1, 0, 0))
+    dup = _pickled(protocol)(hits)
+    for name in ("t", "count", "kind", "points"):
+        np.testing.assert_array_equal(getattr(dup, name), getattr(hits, name))
+    assert repr(dup) == repr(hits)
+
+
+class _SlottedCone(Cone):
+    __slots__ = ("name",)
+
+
+class NamedCone(_SlottedCone):  # (at module level: pickle finds classes by name)
+    pass
+
+
+def test_a_cone_does_not_follow_later_changes_to_the_callers_vertex_array():
+    # A float64 vertex was kept as a view of the caller's array: changing that array afterwards
+    # moved cone.vertex but not the frame the solver works in, and a line down the axis through
+    # either apex missed.
+    vertex = np.array([0.0, 0.0, 1.0])
+    cone = Cone(vertex, (0, 0, -1), ANGLE, 2.0)
+    vertex[0] = 100.0
+    np.testing.assert_array_equal(cone.vertex, [0, 0, 1])
+    np.testing.assert_allclose(intersect(cone, (0, 0, 5), (0, 0, -1)).t, [[4.0, 6.0]])
+
+
+@pytest.mark.parametrize("slope", [K, 1.34078e4])
+def test_the_tallest_finite_cone_keeps_its_apex_and_side(slope):
+    # Taller cones (height=1e300 meant as "very tall") raised OverflowError from 1e155 on, or
+    # from 1.3e308 took a line through the apex or across the side for no hit; they are refused
+    # now. At the largest height allowed, a base radius at the root of the largest float made
+    # the exact tiers' bounding sphere test raise OverflowError.
+    cone = Cone((0, 0, 0), (0, 0, 1), math.atan(slope), 1e150)
+    hits = intersect(cone, [(0, 0, 0), (-3 * slope, 0, 1), (0, 0, -1)], [(1, 1, 1), (1, 0, 0),
+                                                                          (0, 0, 1)])
+    np.testing.assert_array_equal(hits.kind, [Kind.TANGENT if slope < 1 else Kind.CROSSING,
+                                              Kind.CROSSING, Kind.CROSSING])
+    np.testing.assert_allclose(hits.t[1], [2 * slope, 4 * slope])
+    np.testing.assert_allclose(hits.t[2], [1.0, 1e150 + 1])
 
 
 def test_any_axis_length_is_normalised():
@@ -755,6 +835,22 @@ def test_invalid_rows_do_not_disturb_their_neighbours():
     np.testing.assert_allclose(hits.t[9] * 1e200, [2.5, 3.5])
 
 
+def test_masked_entries_are_missing_not_the_numbers_under_the_mask():
+    # np.asarray drops a mask: masked rows were solved from whatever lay under it (and a masked
+    # t_max, np.ma.masked, read as 0). A masked entry is NaN: its row is INVALID.
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    lines = np.array([(-3, 0, 1)] * 4, dtype=float)
+    origins = np.ma.masked_array(lines, [(0, 0, 0), (0, 1, 0), (0, 0, 0), (0, 0, 0)])
+    directions = np.ma.masked_array([(1.0, 0, 0)] * 4, [(0, 0, 0), (0, 0, 0), (1, 0, 0), (0, 0, 0)])
+    t_max = np.ma.masked_array([INF, INF, INF, INF], [0, 0, 0, 1])
+    hits = intersect(cone, origins, directions, 0.0, t_max)
+    np.testing.assert_array_equal(hits.kind, [Kind.CROSSING] + [Kind.INVALID] * 3)
+    np.testing.assert_allclose(hits.t[0], [2.5, 3.5])
+    assert intersect(cone, lines[0], (1, 0, 0), 0.0, np.ma.masked).kind[0] == Kind.INVALID
+    with pytest.raises(ValueError, match="vertex"):
+        Cone(np.ma.masked_array([0.0, 0, 1], [1, 0, 0]), (0, 0, 1), ANGLE)
+
+
 def test_a_hit_whose_t_overflows_is_invalid_not_at_infinity():
     # A direction of subnormal length puts a hit 1e310 along it: no float is its t, and
     # CROSSING at [inf, inf] read as two hits at an open end. A t that still fits stays.
@@ -801,6 +897,21 @@ def test_points_are_origins_plus_t_directions():
     assert np.isnan(hits.points[1, 1]).all() and np.isnan(hits.points[2]).all()
 
 
+def test_points_need_no_more_memory_than_their_own_array():
+    # origins + t * directions held the product as a second (N, 2, 3) array: twice the memory
+    # of the points (0.5 GB more at 10M lines).
+    n = 200_000
+    hits = intersect(Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0), (-3, 0, 1), np.ones((n, 3)))
+    tracemalloc.start()
+    try:
+        points = hits.points
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 1.2 * points.nbytes
+    np.testing.assert_array_equal(points, [-3, 0, 1] + hits.t[:, :, None] * np.ones(3))
+
+
 def test_a_single_line_gives_one_row():
     hits = intersect(Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0), (-3, 0, 1), (1, 0, 0))
     assert hits.t.shape == (1, 2) and hits.kind.shape == (1,) and len(hits) == 1
@@ -825,49 +936,36 @@ def test_frustum_from_its_rings():
 
 @pytest.mark.parametrize(("args", "match"), [
     (((0, 0, 0), 1.0, (0, 0, 1), 1.0), "cylinder"), (((0, 0, 0), 1.0, (0, 0, 0), 0.0), "centre"),
-    (((0, 0, 0), -1.0, (0, 0, 1), 0.0), "radii")])
+    (((0, 0, 0), -1.0, (0, 0, 1), 0.0), "radius1"),
+    (((0, 0, 0), 1.0, (0, 0, 1), np.nan), "radius2")])
 def test_bad_rings_raise(args, match):
     with pytest.raises(ValueError, match=match):
         Cone.from_rings(*args)
 
 
-def test_rings_far_from_unit_sizes_make_their_cone_or_say_why_not():
-    # The depth underflowed to 0 ("must not share a centre") for rings 1e-300 apart, the height
-    # underflowed to 0 for a cone 1e-300 high, radii 1e200 over 1e200 raised OverflowError from
-    # the bounding sphere, and a half-angle rounding to pi/2 or 0 was blamed on 'angle'.
-    cone = Cone.from_rings((0, 0, 0), 1e-300, (0, 0, 1e-300), 0.0)
-    assert (cone.angle, cone.height) == (pytest.approx(math.pi / 4), pytest.approx(1e-300))
-    cone = Cone.from_rings((0, 0, 0), 1e200, (0, 0, 1e200), 0.0)
-    assert (cone.angle, cone.height) == (pytest.approx(math.pi / 4), pytest.approx(1e200))
-    # (Lines there are INVALID: their squares overflow. Near the apex of one that high:)
-    cone = Cone((0, 0, 0), (0, 0, 1), math.pi / 4, 1e200)
-    np.testing.assert_allclose(intersect(cone, (-3, 0, 0.5), (1, 0, 0)).t, [[2.5, 3.5]])
-    for args, match in [
-            (((0, 0, 0), 1e300, (0, 0, 1), 1e-300), "radii 1e.300 and 1e-300 at 1.0 apart "
-                                                    "make a half-angle that rounds to 1.57"),
-            (((0, 0, 0), 1e-320, (0, 0, 1e10), 0.0), "half-angle that rounds to 0.0"),
-            (((0, 0, -1e308), 1.0, (0, 0, 1e308), 0.5), "too far apart"),
-            (((0, 0, 0), 1.0, (0, 0, 1e300), 1 - 1e-16), "make no cone in floating point")]:
-        with pytest.raises(ValueError, match=match):
-            Cone.from_rings(*args)
+# Rings that are fine one by one but make no float64 cone were refused as an angle or an axis
+# the caller never gave ("angle ... got 1.5707963267948966"); from_apex_base's radius was
+# "radii" and its apex "the two circles".
+@pytest.mark.parametrize(("make", "match"), [
+    (lambda: Cone.from_rings((0, 0, 0), 1e300, (0, 0, 1), 0.0), r"radius1=1e\+300, radius2=0"),
+    (lambda: Cone.from_rings((0, 0, 0), 1e308, (0, 0, 1e-10), 1.7e308),
+     r"radius1=1e\+308, radius2=1.7e\+308 with centre1 and centre2 1e-10 apart"),
+    (lambda: Cone.from_rings((1e200, 0, 0), 1e199, (-1e200, 0, 0), 0.0), r"2e\+200 apart.*height"),
+    (lambda: Cone.from_apex_base((0, 0, 1), (0, 0, 0), 1e300), r"radius=1e\+300 with base_centre"),
+    (lambda: Cone.from_apex_base((0, 0, 1), (0, 0, 0), -1.0), "radius must"),
+    (lambda: Cone.from_apex_base((0, 0, 1), (0, 0, 1), 1.0), "base_centre and apex"),
+    (lambda: Cone.from_rings((0, 0, 0), 1.0, (0, 0, 1), 0.0, capped="no"), "^capped must")])
+def test_rings_that_make_no_cone_are_refused_in_the_callers_terms(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
 
 
-def test_the_largest_finite_cone_answers_as_the_infinite_one_near_its_apex():
-    # A cone over ~1e154 high or wide raised OverflowError (its bounding sphere); capped ones
-    # 1e302 high and wide (the squares of the cap overflowing) gave wrong kinds and t for a
-    # fifth of these lines: 1e300 is the limit Cone holds them to (and they answer right there).
-    rng = np.random.default_rng(8)
-    origins, directions = rng.normal(size=(2000, 3)), rng.normal(size=(2000, 3))
-    origins[:, 2] = np.abs(origins[:, 2]) + 1.0
-    for angle in (1e-9, 0.5, 1.2, math.pi / 2 - 1e-6):
-        height = 1e300 / max(1.0, math.tan(angle))
-        for lean in (True, False):
-            big = solver._intersect(Cone((0, 0, 0), (0, 0, 1), angle, height), origins, directions,
-                             0.0, 1e3, lean=lean)
-            unbounded = intersect(Cone((0, 0, 0), (0, 0, 1), angle), origins, directions, 0.0,
-                                  1e3)
-            np.testing.assert_array_equal(big.kind, unbounded.kind)
-            np.testing.assert_allclose(big.t, unbounded.t, rtol=1e-9, atol=1e-12)
+def test_rings_close_together_make_a_cone():
+    # The depth was the root of span @ span, which underflows: centres 1e-170 apart were taken
+    # for one ("the two circles must not share a centre"), although Cone takes such a cone.
+    cone = Cone.from_rings((0, 0, 0), 1e-170, (0, 0, 1e-170), 0.0)
+    np.testing.assert_array_equal(cone.vertex, [0, 0, 1e-170])
+    assert (cone.angle, cone.height) == (pytest.approx(math.pi / 4), 1e-170)
 
 
 def test_inputs_are_not_modified():
@@ -876,5 +974,5 @@ def test_inputs_are_not_modified():
     t_min = np.zeros(100)
     before = origins.copy(), directions.copy(), t_min.copy()
     intersect(Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0), origins, directions, t_min)
-    for arr, copy in zip((origins, directions, t_min), before, strict=True):
-        np.testing.assert_array_equal(arr, copy)
+    for arr, kept in zip((origins, directions, t_min), before, strict=True):
+        np.testing.assert_array_equal(arr, kept)
