@@ -165,6 +165,8 @@ def _number(value, name: str) -> float:
 
 def _flag(value, name: str) -> bool:
     # bool("no") is True and bool(None) False: only a truth value (or 0 and 1) says which.
+    if isinstance(value, np.ndarray) and value.shape == ():  # as angles and heights may be
+        value = value[()]
     if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer))
                                                and value in (0, 1)):
         return bool(value)
@@ -406,8 +408,10 @@ def _lines(value, name: str) -> np.ndarray:
         arr = _floats(value, name)
     except ValueError as exc:
         raise ValueError(f"{name} must be an array of numbers of shape (3,) or (N, 3)") from exc
-    if arr.ndim == 1 and arr.shape == (3,):
+    if arr.shape == (3,):
         arr = arr[None, :]
+    elif arr.shape == (0,):  # an empty list: no lines
+        arr = arr.reshape(0, 3)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ValueError(f"{name} must have shape (3,) or (N, 3), got {arr.shape}")
     return arr

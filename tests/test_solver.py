@@ -654,7 +654,8 @@ def test_cone_parameters_that_are_not_numbers_or_flags_raise(kwargs, name):
         Cone(**args)
 
 
-@pytest.mark.parametrize("capped", [True, False, np.True_, np.False_, 1, 0, np.int64(1)])
+@pytest.mark.parametrize("capped", [True, False, np.True_, np.False_, 1, 0, np.int64(1),
+                                    np.array(True), np.array(0)])
 def test_capped_takes_any_truth_value_that_is_one(capped):
     cone = Cone((0, 0, 0), (0, 0, 1), 0.5, 2.0, capped=capped)
     assert cone.capped is bool(capped)
@@ -910,6 +911,14 @@ def test_points_need_no_more_memory_than_their_own_array():
         tracemalloc.stop()
     assert peak < 1.2 * points.nbytes
     np.testing.assert_array_equal(points, [-3, 0, 1] + hits.t[:, :, None] * np.ones(3))
+
+
+def test_empty_lists_of_lines_give_no_rows():
+    # [] read as shape (0,) and was refused ("got (0,)"), while np.empty((0, 3)) gave no rows.
+    cone = Cone((0, 0, 0), (0, 0, 1), ANGLE, 2.0)
+    for origins, directions in (([], []), ([], (1, 0, 0)), (np.empty((0, 3)), [])):
+        hits = intersect(cone, origins, directions, 0.0, [])
+        assert hits.t.shape == (0, 2) and len(hits) == 0 and hits.points.shape == (0, 2, 3)
 
 
 def test_a_single_line_gives_one_row():
