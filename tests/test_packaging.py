@@ -12,6 +12,7 @@ import json
 import os
 import pathlib
 import re
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -138,6 +139,33 @@ def test_extension_zip_holds_only_the_add_on(zips):
     assert extra == []
     assert [n for n in names if n.startswith(("tests/", "sample_scenes/", ".ci/"))] == []
     assert [n for n in names if "__pycache__" in n] == []
+
+
+def test_extension_zip_leaves_out_whatever_else_the_checkout_holds(tmp_path):
+    """The README's checker example writes report.json and report.xml into the repository root,
+    its Slurm script logs/ and reports/: none of them may ship in the extension."""
+    bpy = pytest.importorskip("bpy")
+    if bpy.app.version < (4, 2, 0) or blender_ext_tool() is None:
+        pytest.skip(f"Blender {bpy.app.version_string} has no extension tool (blender_ext.py)")
+    tree = tmp_path / "checkout"
+    shutil.copytree(ROOT / "addon", tree / "addon",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    for name in ("run", "__init__.py", "blender_manifest.toml"):
+        shutil.copy2(ROOT / name, tree / name)
+    junk = ["report.json", "report.xml", "logs/check-1.out", "reports/part-1.json", "notes.txt",
+            "addon/__pycache__/solver.cpython-311.pyc", "addon/scratch.txt"]
+    for name in junk:
+        (tree / name).parent.mkdir(parents=True, exist_ok=True)
+        (tree / name).write_text("not the add-on")
+    out = tmp_path / "dist"
+    run(["bash", str(tree / "run"), "build", "--output-dir", str(out)],
+        env={**os.environ, "CONE_HITS_PYTHON": sys.executable})
+    names = zipfile.ZipFile(out / f"cone_hits-{manifest()['version']}.zip").namelist()
+    wanted = ["__init__.py", "blender_manifest.toml"] + [
+        path.relative_to(ROOT).as_posix() for path in (ROOT / "addon").rglob("*.py")
+        if "__pycache__" not in path.parts
+    ]
+    assert sorted(names) == sorted(wanted)
 
 
 def test_extension_zip_passes_blenders_validate(zips):
