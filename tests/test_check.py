@@ -11,6 +11,7 @@ import gzip
 import hashlib
 import json
 import os
+import re
 import shutil
 import signal
 import stat
@@ -676,12 +677,21 @@ def test_more_jobs_than_the_open_files_limit_allows_check_with_fewer_processes(
     assert "processes, not 12: another could not start (Too many open files)" in result.stderr
 
 
-def test_sample_scenes_pass():
-    """The README's main job: the checker over sample_scenes/ (written by Blender 3.4)."""
+def test_sample_scenes_pass_with_the_table_the_readme_shows():
+    """The README's main job: the checker over sample_scenes/ (written by Blender 3.4), as
+    `./run check` runs it, printing the table the README says it prints (but its time)."""
     cli = _invocation("python")
-    result = cli.run("sample_scenes")
+    result = cli.run("sample_scenes/")
     assert result.returncode == 0, result.stdout + result.stderr
     assert "4 passed" in result.stdout
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as f:
+        readme = f.read()
+    shown = readme.split("`./run check` prints:\n\n```\n", 1)[1].split("```", 1)[0]
+
+    def untimed(table):
+        return re.sub(r" in [0-9.]+ s:", " in T s:", table)
+
+    assert untimed(result.stdout) == untimed(shown)
 
 
 # A scheduler cancelling the job sends SIGTERM to the checker; Ctrl+C in a terminal sends
