@@ -200,6 +200,8 @@ def test_extension_installs_in_a_fresh_user_folder_and_registers_the_operator(zi
     result = result_of(proc)
     assert result["result"] == ["FINISHED"]
     assert "bl_ext.user_default.cone_hits" in result["addons"]
+    # Blender disables it at exit: nothing of it may be unregistered before that.
+    assert "Traceback" not in proc.stderr, proc.stderr
     assert pathlib.Path(result["file"]).is_relative_to(user)
     assert result["module"].startswith("bl_ext.user_default.cone_hits.")
 

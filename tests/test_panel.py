@@ -2,6 +2,9 @@
 window: the UI test does that)."""
 
 import math
+import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -14,6 +17,7 @@ from addon.lines import MARKER_TAG  # noqa: E402
 from addon.panel import VIEW3D_PT_cone_hits, status_lines, status_text  # noqa: E402
 from tests import scenes  # noqa: E402
 
+ROOT = pathlib.Path(__file__).resolve().parent.parent
 OPERATORS = ("cone_intersect", "cone_hits_clear", "cone_hits_mark", "cone_hits_verify")
 
 
@@ -39,6 +43,28 @@ def test_register_unregister_register_leaves_everything_registered_once():
     assert registered_operators() == list(OPERATORS)
     assert bpy.types.VIEW3D_PT_cone_hits.bl_category == "Cone Hits"
     addon.unregister()
+
+
+# The README's way to use the add-on from a script in a checkout; the script then just ends.
+REGISTER_AND_END = """
+import bpy
+import addon
+addon.register()
+bpy.ops.mesh.primitive_cone_add()
+print("registered")
+"""
+
+
+@pytest.mark.skipif(bool(bpy.app.binary_path), reason="a Blender binary unregisters add-ons "
+                    "itself at exit; this is the bpy module's exit")
+@pytest.mark.parametrize("then", ["", "addon.unregister()\n"], ids=["left", "unregistered"])
+def test_a_script_that_registers_the_add_on_ends_cleanly(then):
+    """bpy 4.2 crashed and 4.5 hung forever at exit while the add-on was still registered."""
+    proc = subprocess.run([sys.executable, "-c", REGISTER_AND_END + then], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60,
+                          stdin=subprocess.DEVNULL)
+    assert (proc.returncode, proc.stdout.splitlines()[-1:]) == (0, ["registered"]), proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
 
 
 @pytest.fixture()
