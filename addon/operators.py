@@ -305,8 +305,11 @@ class OBJECT_OT_cone_hits_verify(bpy.types.Operator):
         matched = sum(r.matched for r in results)
         grazing = sum(r.grazing for r in results)
         worst = max(r.worst_ratio for r in results)
+        # (A grazing line's hits are compared with nothing: "3 hits match ..., 1 grazing" beside
+        # 5 markers read as two hits missing.)
         text = (f"{matched} hits match the raycast on {_plural(len(results), 'pair')} "
-                f"(worst deviation {_ratio_text(worst)} of tolerance, {grazing} grazing)")
+                f"(worst deviation {_ratio_text(worst)} of tolerance; "
+                f"{_plural(grazing, 'grazing line')} not compared)")
         if failed:
             names = ", ".join(f"{r.cone} x {r.source}" for r in failed)
             self.report({"WARNING"}, f"Raycast disagrees on {names}; {text}")

@@ -6,6 +6,7 @@ message (and the operator returns {'CANCELLED'}); INFO and WARNING reports are p
 Blender to stdout in background mode, so pytest's capfd fixture reads them."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -596,12 +597,14 @@ def test_verify_reports_agreement_with_the_raycast(capfd):
     assert bpy.ops.object.cone_hits_verify() == {"FINISHED"}
     out = capfd.readouterr().out
     assert "Info: Raycast agrees: " in out and " hits match the raycast on 1 pair " in out
+    # (A grazing line's hits are not compared: the count of them says so, as lines.)
+    assert re.search(r"of tolerance; \d+ grazing lines? not compared\)", out), out
     # Hits mid-facet lie a hair within their tolerance (the facet gap): below 1, not "1.00".
     from addon import raycast
 
     worst = max(r.worst_ratio for r in raycast.verify(bpy.context))
     assert 0.995 < worst < 1
-    assert "(worst deviation 0.99 of tolerance, " in out
+    assert "(worst deviation 0.99 of tolerance; " in out
 
 
 @pytest.mark.parametrize(("ratio", "text"), [(0.9993, "0.99"), (0.5, "0.50"), (1.0, "1.00"),
