@@ -110,6 +110,9 @@ LOG_TAIL = 1 << 16
 DEFAULT_TIMEOUT = 600.0
 # The most sides --proxy-sides takes (see build_parser).
 PROXY_SIDES_MAX = 100_000
+# The largest --tolerance-scale: a million facet gaps already let any hit pass, and a scale
+# near the float limit made a large scene's tolerances infinite, which JSON cannot hold.
+TOLERANCE_SCALE_MAX = 1_000_000
 # Seconds a checker process may take to start (import bpy or start Blender, register the
 # add-on) when --timeout is shorter: a process that hangs before taking any file (a site hook
 # on a dead network share) must not stall the run either, but a tiny --timeout bounds a file's
@@ -210,14 +213,15 @@ def _positive(kind, *, least=None, most=None, finite=False):
 
     def parse(text):
         value = kind(text)
+        # First: "inf" is not finite rather than too large.
+        if finite and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
         if least is not None and not value >= least:
             raise argparse.ArgumentTypeError(f"must be >= {least}, got {text!r}")
         if most is not None and not value <= most:
             raise argparse.ArgumentTypeError(f"must be <= {most}, got {text!r}")
         if not value > 0:
             raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-        if finite and not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
         return value
 
     parse.__name__ = kind.__name__  # argparse's "invalid int value", not "invalid parse value"
@@ -284,13 +288,16 @@ def build_parser() -> argparse.ArgumentParser:
     # A polygon has 3 sides at least (else every file's check fails on its own); past some
     # 10,000 the rounding of the proxy's 32-bit vertices outweighs its faceting (4.9 / N^2 of
     # the radius), and a billion ran out of memory in every file (a million took 1 GB). An
-    # infinite tolerance scale has no tolerance to print or report.
+    # infinite tolerance scale has no tolerance to print or report, nor has a finite one that
+    # overflows it (1e308 times a tolerance of 100 m).
     parser.add_argument("--proxy-sides", type=_positive(int, least=3, most=PROXY_SIDES_MAX),
                         default=256, metavar="N",
                         help="sides of the proxy mesh that spots, cone empties and marked cones "
                         f"are raycast against (default 256, at most {PROXY_SIDES_MAX:,})")
-    parser.add_argument("--tolerance-scale", type=_positive(float, finite=True), default=1.0,
-                        metavar="S", help="multiply the raycast tolerance (default 1)")
+    parser.add_argument("--tolerance-scale",
+                        type=_positive(float, most=TOLERANCE_SCALE_MAX, finite=True),
+                        default=1.0, metavar="S", help="multiply the raycast tolerance "
+                        f"(default 1, at most {TOLERANCE_SCALE_MAX:,})")
     parser.add_argument("--write-expectations", action="store_true",
                         help="write a copy of each file with the counts found as its stored "
                         "expectations (FILE.expected.blend, or under --output-dir)")

@@ -884,6 +884,38 @@ def test_help_and_usage_errors(cli):
         assert "Traceback" not in refused.stderr and "x.blend" not in refused.stdout
 
 
+BIG_CONE = """\
+import sys, bpy
+out = sys.argv[sys.argv.index("--") + 1]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.mesh.primitive_cone_add(radius1=1e5, depth=2e5)
+mesh = bpy.data.meshes.new("Beam")
+mesh.from_pydata([(-3e5, 0, 0), (3e5, 0, 0)], [(0, 1)], [])
+bpy.context.scene.collection.objects.link(bpy.data.objects.new("Beam", mesh))
+bpy.ops.wm.save_as_mainfile(filepath=out)
+"""
+
+
+def test_a_tolerance_scale_too_large_for_any_tolerance_is_refused(cli, tmp_path):
+    # A finite scale near the float limit made a large scene's tolerances infinite: the JSON
+    # held the string "inf" (which merge refuses), and printing the row ended the run in a
+    # traceback, the files not yet checked lost.
+    script, scene = tmp_path / "big_cone.py", tmp_path / "big_cone.blend"
+    script.write_text(BIG_CONE)
+    built = cli.run_script(str(script), *([] if cli.script_sep else ["--"]), str(scene))
+    assert built.returncode == 0, built.stdout + built.stderr
+    refused = cli.run(scene, "--tolerance-scale", "1e308", "--json", tmp_path / "r.json")
+    assert refused.returncode == 2, refused.stdout + refused.stderr
+    assert "--tolerance-scale: must be <= 1000000" in refused.stderr, refused.stderr
+    assert "Traceback" not in refused.stderr
+    assert _report(tmp_path / "r.json")["files"][0]["path"] == "(run refused)"
+    # The largest scale taken still gives this scene a tolerance, a number.
+    loosest = cli.run(scene, "--tolerance-scale", "1000000", "--json", tmp_path / "r.json")
+    assert loosest.returncode == 0, loosest.stdout + loosest.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert row["hits"] == 2 and isinstance(row["tolerance"], float), row
+
+
 # A failure in the raycast (out of memory with 10^11 proxy sides, which --proxy-sides now
 # refuses; here a proxy of 256.5 sides, which only the API still takes) left its error row with
 # hits 0, raycast hits 0 and grazing 0, read as measured.
