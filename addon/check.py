@@ -856,6 +856,14 @@ class _Worker:
         read_fd, write_fd = os.pipe()
         log = None
         try:
+            # Not one of 0, 1, 2, which this process may have been started without (`<&- >&-
+            # 2>&-`): the new process's stdin, stdout and stderr would replace its end of the
+            # pipe, its rows would go to its log, and the run would wait for them for ever.
+            if write_fd <= 2:
+                import fcntl  # POSIX, as pass_fds is
+
+                write_fd, low = fcntl.fcntl(write_fd, fcntl.F_DUPFD_CLOEXEC, 3), write_fd
+                os.close(low)
             log = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the process
             self.proc = subprocess.Popen(
                 [*command, "--result-fd", str(write_fd)], stdin=subprocess.PIPE, stdout=log,

@@ -1365,6 +1365,26 @@ def test_a_closed_stderr_costs_nothing(cli, files, tmp_path):
     assert result.returncode == 0 and "Traceback" not in result.stdout, result.stdout
 
 
+def test_a_run_with_stdin_stdout_and_stderr_all_closed_checks_its_files(cli, files, tmp_path):
+    # `<&- >&- 2>&-` (a daemon's job): the pipe a checker process sends its rows on took
+    # descriptor 2, which the process's own stderr then replaced, and the run waited for ever.
+    folder, _ = files
+    proc = subprocess.Popen(
+        [*cli.check, folder / "good.blend", folder / "failing.blend", "--timeout", "1",
+         "--json", tmp_path / "r.json"], cwd=ROOT, start_new_session=True,
+        preexec_fn=lambda: [os.close(fd) for fd in (0, 1, 2)])
+    try:
+        code = proc.wait(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        raise
+    rows = _rows(_report(tmp_path / "r.json"))
+    assert (rows["good.blend"]["status"], rows["failing.blend"]["status"]) == ("pass", "fail"), (
+        rows)
+    assert code == 1
+
+
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
 def test_output_onto_a_full_disk_costs_neither_the_check_nor_the_reports(cli, files, tmp_path):
     folder, _ = files
