@@ -1144,7 +1144,7 @@ def _written_by(path: str) -> tuple[int, int] | None:
             with gzip.open(path) as f:
                 start = f.read(32)
         elif start.startswith(ZSTD_MAGIC):
-            start = _zstd_start(start)
+            start = _zstd_start(path, start)
     # A broken file is for Blender to name (gzip.BadGzipFile is an OSError; IndexError: a
     # zstd frame cut short).
     except (OSError, EOFError, zlib.error, IndexError):
@@ -1156,12 +1156,30 @@ def _written_by(path: str) -> tuple[int, int] | None:
     return version // 100, version % 100
 
 
-def _zstd_start(data: bytes) -> bytes:
+def _zstd_start(path: str, data: bytes) -> bytes:
+    """The first bytes of the zstd-compressed file at path, whose first 64 are data: through
+    the zstandard module, which the bpy wheels require, where there is one; else as far as
+    _zstd_raw_start can tell without decoding (Python has no zstd before 3.14). A file from
+    3.4 saved compressed by 4.5 codes the header's bytes in its first block, so that 4.5 took
+    a 5.0 file for none newer, and 3.4 crashed on a 4.5 one without saying why."""
+    try:
+        import zstandard
+    except ImportError:
+        return _zstd_raw_start(data)
+    try:
+        with open(path, "rb") as f, zstandard.ZstdDecompressor().stream_reader(
+                f, read_across_frames=True) as reader:
+            return reader.read(32)
+    except zstandard.ZstdError:  # a broken file, for Blender to name
+        return b""
+
+
+def _zstd_raw_start(data: bytes) -> bytes:
     """The first bytes of what a zstd frame holds, if its first block keeps them as they are:
     a raw block, or a compressed one whose literals are raw, as in the small first frame that
     Blender 4.5 and 5.0 write (the first bytes of a frame are always literals: there is
-    nothing before them to repeat). Else b"": Python has no zstd before 3.14, and 3.4 to 4.2
-    compress the header with what follows (no supported Blender is older than they are)."""
+    nothing before them to repeat). Else b"": 3.4 to 4.2 compress the header with what
+    follows (no supported Blender is older than they are)."""
     descriptor = data[4]
     single, sizes = descriptor >> 5 & 1, (0, 2, 4, 8)[descriptor >> 6]
     at = 5 + (1 - single) + (0, 1, 2, 4)[descriptor & 3] + (sizes or single)

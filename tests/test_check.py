@@ -1043,6 +1043,36 @@ def test_a_file_from_a_newer_blender_says_which_blender_wrote_it(cli, files, tmp
         f"; it was written by Blender 99.0, {this}"), rows["unreadable.blend"]
 
 
+def test_the_writer_of_a_zstd_file_is_read_whatever_its_first_block_holds(cli, files, tmp_path):
+    """A zstd file whose first block codes its literals (Huffman: a file from 3.4 saved
+    compressed by 4.5, or any one-frame zstd file) read as written by nobody: a newer one was
+    checked without the note, and a crash of 3.4 on one went without its cause."""
+    zstandard = pytest.importorskip("zstandard", reason="no zstandard here to write the file")
+    from addon import check
+
+    probe = tmp_path / "probe.py"
+    probe.write_text("import importlib.util\n"
+                     "print('zstandard:', importlib.util.find_spec('zstandard') is not None)\n")
+    if "zstandard: True" not in cli.run_script(str(probe)).stdout:
+        pytest.skip("the checker reads such a header through zstandard, which the bpy wheels "
+                    "require, and this Blender's Python has none (Debian's Blender 3.4)")
+    folder, _ = files
+    script, plain = tmp_path / "resave.py", tmp_path / "plain.blend"
+    script.write_text(RESAVE)  # uncompressed (5.0 compresses by default)
+    made = cli.run_script(str(script), *([] if cli.script_sep else ["--"]),
+                          str(folder / "good.blend"), str(plain), str(tmp_path / "zstd.blend"))
+    assert made.returncode == 0, made.stdout + made.stderr
+    data = plain.read_bytes()
+    found = check.BLEND_HEADER.match(data)
+    digits = 1 if found[1] else 2
+    future = data[:found.start(digits)] + b"9" * len(found[digits]) + data[found.end(digits):]
+    (tmp_path / "future_zstd.blend").write_bytes(zstandard.compress(future))
+    result = cli.run(tmp_path / "future_zstd.blend", "--json", tmp_path / "r.json")
+    written = "9.99" if found[1] else "99.99"
+    assert f"written by Blender {written}, newer than this Blender" in result.stdout, (
+        result.stdout + result.stderr)
+
+
 def test_timeout_has_a_default():
     from addon.check import build_parser
 
