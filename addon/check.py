@@ -796,10 +796,11 @@ def _merge(args) -> int:
                 disputed.add(seen[0])
                 rows[seen[0]] = report.error_row(
                     row["path"], f"the reports disagree about this file: {seen[1]}, {path}")
-    # One run lists its files sorted; shards interleave that list (and a glob takes part-10
-    # before part-2), so the files' rows are put back in that order, those about reports after
+    # One run lists its files sorted by absolute path; shards interleave that list (and a glob
+    # takes part-10 before part-2), so the files' rows are put back in that order (sorted as
+    # written, "./scenes/a.blend" came before "/shots/b.blend"), those about reports after
     # them in the order given.
-    rows.sort(key=lambda row: row["path"])
+    rows.sort(key=lambda row: os.path.abspath(row["path"]))
     rows += about
     table = report.Table([row["path"] for row in rows], sys.stdout)
     for row in rows:

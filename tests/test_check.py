@@ -560,6 +560,24 @@ def test_merge_lists_the_files_as_one_run_does(tmp_path):
     assert [row["path"] for row in rows] == [*names, str(broken)]
 
 
+def test_merge_orders_relative_and_absolute_paths_as_one_run_does(cli, files, tmp_path):
+    # One run sorts its files by absolute path; merge sorted the paths as written, so that
+    # "./sample_scenes/stage.blend" came before "/tmp/.../good.blend" in the merged reports.
+    folder, _ = files
+    shutil.copy(folder / "good.blend", tmp_path / "good.blend")
+    paths = [tmp_path / "good.blend", "./sample_scenes/stage.blend"]
+    assert cli.run(*paths, "--json", tmp_path / "one.json").returncode == 0
+    for k in (1, 2):
+        shard = cli.run(*paths, "--shard", f"{k}/2", "--json", tmp_path / f"part-{k}.json")
+        assert shard.returncode == 0, shard.stdout + shard.stderr
+    merged = cli.run("merge", tmp_path / "part-1.json", tmp_path / "part-2.json", "--json",
+                     tmp_path / "all.json")
+    assert merged.returncode == 0, merged.stdout + merged.stderr
+    one = _report(tmp_path / "one.json")
+    assert _report(tmp_path / "all.json") == one
+    assert [row["path"] for row in one["files"]] == [str(paths[0]), paths[1]]
+
+
 def test_a_timeout_of_inf_or_a_huge_one_is_no_limit(cli, files, tmp_path):
     folder, _ = files
     for timeout in ("inf", "1e12"):
