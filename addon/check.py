@@ -110,6 +110,9 @@ LOG_TAIL = 1 << 16
 DEFAULT_TIMEOUT = 600.0
 # The most sides --proxy-sides takes (see build_parser).
 PROXY_SIDES_MAX = 100_000
+# The largest --tolerance-scale: a million facet gaps already let any hit pass, and a scale
+# near the float limit made a large scene's tolerances infinite, which JSON cannot hold.
+TOLERANCE_SCALE_MAX = 1_000_000
 # Seconds a checker process may take to start (import bpy or start Blender, register the
 # add-on) when --timeout is shorter: a process that hangs before taking any file (a site hook
 # on a dead network share) must not stall the run either, but a tiny --timeout bounds a file's
@@ -210,14 +213,15 @@ def _positive(kind, *, least=None, most=None, finite=False):
 
     def parse(text):
         value = kind(text)
+        # First: "inf" is not finite rather than too large.
+        if finite and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
         if least is not None and not value >= least:
             raise argparse.ArgumentTypeError(f"must be >= {least}, got {text!r}")
         if most is not None and not value <= most:
             raise argparse.ArgumentTypeError(f"must be <= {most}, got {text!r}")
         if not value > 0:
             raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-        if finite and not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
         return value
 
     parse.__name__ = kind.__name__  # argparse's "invalid int value", not "invalid parse value"
@@ -284,13 +288,16 @@ def build_parser() -> argparse.ArgumentParser:
     # A polygon has 3 sides at least (else every file's check fails on its own); past some
     # 10,000 the rounding of the proxy's 32-bit vertices outweighs its faceting (4.9 / N^2 of
     # the radius), and a billion ran out of memory in every file (a million took 1 GB). An
-    # infinite tolerance scale has no tolerance to print or report.
+    # infinite tolerance scale has no tolerance to print or report, nor has a finite one that
+    # overflows it (1e308 times a tolerance of 100 m).
     parser.add_argument("--proxy-sides", type=_positive(int, least=3, most=PROXY_SIDES_MAX),
                         default=256, metavar="N",
                         help="sides of the proxy mesh that spots, cone empties and marked cones "
                         f"are raycast against (default 256, at most {PROXY_SIDES_MAX:,})")
-    parser.add_argument("--tolerance-scale", type=_positive(float, finite=True), default=1.0,
-                        metavar="S", help="multiply the raycast tolerance (default 1)")
+    parser.add_argument("--tolerance-scale",
+                        type=_positive(float, most=TOLERANCE_SCALE_MAX, finite=True),
+                        default=1.0, metavar="S", help="multiply the raycast tolerance "
+                        f"(default 1, at most {TOLERANCE_SCALE_MAX:,})")
     parser.add_argument("--write-expectations", action="store_true",
                         help="write a copy of each file with the counts found as its stored "
                         "expectations (FILE.expected.blend, or under --output-dir)")
@@ -789,10 +796,11 @@ def _merge(args) -> int:
                 disputed.add(seen[0])
                 rows[seen[0]] = report.error_row(
                     row["path"], f"the reports disagree about this file: {seen[1]}, {path}")
-    # One run lists its files sorted; shards interleave that list (and a glob takes part-10
-    # before part-2), so the files' rows are put back in that order, those about reports after
+    # One run lists its files sorted by absolute path; shards interleave that list (and a glob
+    # takes part-10 before part-2), so the files' rows are put back in that order (sorted as
+    # written, "./scenes/a.blend" came before "/shots/b.blend"), those about reports after
     # them in the order given.
-    rows.sort(key=lambda row: row["path"])
+    rows.sort(key=lambda row: os.path.abspath(row["path"]))
     rows += about
     table = report.Table([row["path"] for row in rows], sys.stdout)
     for row in rows:
@@ -849,6 +857,14 @@ class _Worker:
         read_fd, write_fd = os.pipe()
         log = None
         try:
+            # Not one of 0, 1, 2, which this process may have been started without (`<&- >&-
+            # 2>&-`): the new process's stdin, stdout and stderr would replace its end of the
+            # pipe, its rows would go to its log, and the run would wait for them for ever.
+            if write_fd <= 2:
+                import fcntl  # POSIX, as pass_fds is
+
+                write_fd, low = fcntl.fcntl(write_fd, fcntl.F_DUPFD_CLOEXEC, 3), write_fd
+                os.close(low)
             log = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the process
             self.proc = subprocess.Popen(
                 [*command, "--result-fd", str(write_fd)], stdin=subprocess.PIPE, stdout=log,
@@ -1129,7 +1145,7 @@ def _written_by(path: str) -> tuple[int, int] | None:
             with gzip.open(path) as f:
                 start = f.read(32)
         elif start.startswith(ZSTD_MAGIC):
-            start = _zstd_start(start)
+            start = _zstd_start(path, start)
     # A broken file is for Blender to name (gzip.BadGzipFile is an OSError; IndexError: a
     # zstd frame cut short).
     except (OSError, EOFError, zlib.error, IndexError):
@@ -1141,12 +1157,30 @@ def _written_by(path: str) -> tuple[int, int] | None:
     return version // 100, version % 100
 
 
-def _zstd_start(data: bytes) -> bytes:
+def _zstd_start(path: str, data: bytes) -> bytes:
+    """The first bytes of the zstd-compressed file at path, whose first 64 are data: through
+    the zstandard module, which the bpy wheels require, where there is one; else as far as
+    _zstd_raw_start can tell without decoding (Python has no zstd before 3.14). A file from
+    3.4 saved compressed by 4.5 codes the header's bytes in its first block, so that 4.5 took
+    a 5.0 file for none newer, and 3.4 crashed on a 4.5 one without saying why."""
+    try:
+        import zstandard
+    except ImportError:
+        return _zstd_raw_start(data)
+    try:
+        with open(path, "rb") as f, zstandard.ZstdDecompressor().stream_reader(
+                f, read_across_frames=True) as reader:
+            return reader.read(32)
+    except zstandard.ZstdError:  # a broken file, for Blender to name
+        return b""
+
+
+def _zstd_raw_start(data: bytes) -> bytes:
     """The first bytes of what a zstd frame holds, if its first block keeps them as they are:
     a raw block, or a compressed one whose literals are raw, as in the small first frame that
     Blender 4.5 and 5.0 write (the first bytes of a frame are always literals: there is
-    nothing before them to repeat). Else b"": Python has no zstd before 3.14, and 3.4 to 4.2
-    compress the header with what follows (no supported Blender is older than they are)."""
+    nothing before them to repeat). Else b"": 3.4 to 4.2 compress the header with what
+    follows (no supported Blender is older than they are)."""
     descriptor = data[4]
     single, sizes = descriptor >> 5 & 1, (0, 2, 4, 8)[descriptor >> 6]
     at = 5 + (1 - single) + (0, 1, 2, 4)[descriptor & 3] + (sizes or single)

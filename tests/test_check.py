@@ -561,6 +561,24 @@ def test_merge_lists_the_files_as_one_run_does(tmp_path):
     assert [row["path"] for row in rows] == [*names, str(broken)]
 
 
+def test_merge_orders_relative_and_absolute_paths_as_one_run_does(cli, files, tmp_path):
+    # One run sorts its files by absolute path; merge sorted the paths as written, so that
+    # "./sample_scenes/stage.blend" came before "/tmp/.../good.blend" in the merged reports.
+    folder, _ = files
+    shutil.copy(folder / "good.blend", tmp_path / "good.blend")
+    paths = [tmp_path / "good.blend", "./sample_scenes/stage.blend"]
+    assert cli.run(*paths, "--json", tmp_path / "one.json").returncode == 0
+    for k in (1, 2):
+        shard = cli.run(*paths, "--shard", f"{k}/2", "--json", tmp_path / f"part-{k}.json")
+        assert shard.returncode == 0, shard.stdout + shard.stderr
+    merged = cli.run("merge", tmp_path / "part-1.json", tmp_path / "part-2.json", "--json",
+                     tmp_path / "all.json")
+    assert merged.returncode == 0, merged.stdout + merged.stderr
+    one = _report(tmp_path / "one.json")
+    assert _report(tmp_path / "all.json") == one
+    assert [row["path"] for row in one["files"]] == [str(paths[0]), paths[1]]
+
+
 def test_a_timeout_of_inf_or_a_huge_one_is_no_limit(cli, files, tmp_path):
     folder, _ = files
     for timeout in ("inf", "1e12"):
@@ -894,6 +912,38 @@ def test_help_and_usage_errors(cli):
         assert "Traceback" not in refused.stderr and "x.blend" not in refused.stdout
 
 
+BIG_CONE = """\
+import sys, bpy
+out = sys.argv[sys.argv.index("--") + 1]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.mesh.primitive_cone_add(radius1=1e5, depth=2e5)
+mesh = bpy.data.meshes.new("Beam")
+mesh.from_pydata([(-3e5, 0, 0), (3e5, 0, 0)], [(0, 1)], [])
+bpy.context.scene.collection.objects.link(bpy.data.objects.new("Beam", mesh))
+bpy.ops.wm.save_as_mainfile(filepath=out)
+"""
+
+
+def test_a_tolerance_scale_too_large_for_any_tolerance_is_refused(cli, tmp_path):
+    # A finite scale near the float limit made a large scene's tolerances infinite: the JSON
+    # held the string "inf" (which merge refuses), and printing the row ended the run in a
+    # traceback, the files not yet checked lost.
+    script, scene = tmp_path / "big_cone.py", tmp_path / "big_cone.blend"
+    script.write_text(BIG_CONE)
+    built = cli.run_script(str(script), *([] if cli.script_sep else ["--"]), str(scene))
+    assert built.returncode == 0, built.stdout + built.stderr
+    refused = cli.run(scene, "--tolerance-scale", "1e308", "--json", tmp_path / "r.json")
+    assert refused.returncode == 2, refused.stdout + refused.stderr
+    assert "--tolerance-scale: must be <= 1000000" in refused.stderr, refused.stderr
+    assert "Traceback" not in refused.stderr
+    assert _report(tmp_path / "r.json")["files"][0]["path"] == "(run refused)"
+    # The largest scale taken still gives this scene a tolerance, a number.
+    loosest = cli.run(scene, "--tolerance-scale", "1000000", "--json", tmp_path / "r.json")
+    assert loosest.returncode == 0, loosest.stdout + loosest.stderr
+    row = _report(tmp_path / "r.json")["files"][0]
+    assert row["hits"] == 2 and isinstance(row["tolerance"], float), row
+
+
 # A failure in the raycast (out of memory with 10^11 proxy sides, which --proxy-sides now
 # refuses; here a proxy of 256.5 sides, which only the API still takes) left its error row with
 # hits 0, raycast hits 0 and grazing 0, read as measured.
@@ -1019,6 +1069,36 @@ def test_a_file_from_a_newer_blender_says_which_blender_wrote_it(cli, files, tmp
         result.stdout)
     assert rows["unreadable.blend"]["error"].endswith(
         f"; it was written by Blender 99.0, {this}"), rows["unreadable.blend"]
+
+
+def test_the_writer_of_a_zstd_file_is_read_whatever_its_first_block_holds(cli, files, tmp_path):
+    """A zstd file whose first block codes its literals (Huffman: a file from 3.4 saved
+    compressed by 4.5, or any one-frame zstd file) read as written by nobody: a newer one was
+    checked without the note, and a crash of 3.4 on one went without its cause."""
+    zstandard = pytest.importorskip("zstandard", reason="no zstandard here to write the file")
+    from addon import check
+
+    probe = tmp_path / "probe.py"
+    probe.write_text("import importlib.util\n"
+                     "print('zstandard:', importlib.util.find_spec('zstandard') is not None)\n")
+    if "zstandard: True" not in cli.run_script(str(probe)).stdout:
+        pytest.skip("the checker reads such a header through zstandard, which the bpy wheels "
+                    "require, and this Blender's Python has none (Debian's Blender 3.4)")
+    folder, _ = files
+    script, plain = tmp_path / "resave.py", tmp_path / "plain.blend"
+    script.write_text(RESAVE)  # uncompressed (5.0 compresses by default)
+    made = cli.run_script(str(script), *([] if cli.script_sep else ["--"]),
+                          str(folder / "good.blend"), str(plain), str(tmp_path / "zstd.blend"))
+    assert made.returncode == 0, made.stdout + made.stderr
+    data = plain.read_bytes()
+    found = check.BLEND_HEADER.match(data)
+    digits = 1 if found[1] else 2
+    future = data[:found.start(digits)] + b"9" * len(found[digits]) + data[found.end(digits):]
+    (tmp_path / "future_zstd.blend").write_bytes(zstandard.compress(future))
+    result = cli.run(tmp_path / "future_zstd.blend", "--json", tmp_path / "r.json")
+    written = "9.99" if found[1] else "99.99"
+    assert f"written by Blender {written}, newer than this Blender" in result.stdout, (
+        result.stdout + result.stderr)
 
 
 def test_timeout_has_a_default():
@@ -1341,6 +1421,26 @@ def test_a_closed_stderr_costs_nothing(cli, files, tmp_path):
     report = _report(tmp_path / "r.json")
     assert report["summary"] == {"files": 5, "passed": 5, "failed": 0, "errors": 0}, report
     assert result.returncode == 0 and "Traceback" not in result.stdout, result.stdout
+
+
+def test_a_run_with_stdin_stdout_and_stderr_all_closed_checks_its_files(cli, files, tmp_path):
+    # `<&- >&- 2>&-` (a daemon's job): the pipe a checker process sends its rows on took
+    # descriptor 2, which the process's own stderr then replaced, and the run waited for ever.
+    folder, _ = files
+    proc = subprocess.Popen(
+        [*cli.check, folder / "good.blend", folder / "failing.blend", "--timeout", "1",
+         "--json", tmp_path / "r.json"], cwd=ROOT, start_new_session=True,
+        preexec_fn=lambda: [os.close(fd) for fd in (0, 1, 2)])
+    try:
+        code = proc.wait(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        raise
+    rows = _rows(_report(tmp_path / "r.json"))
+    assert (rows["good.blend"]["status"], rows["failing.blend"]["status"]) == ("pass", "fail"), (
+        rows)
+    assert code == 1
 
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
