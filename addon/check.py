@@ -788,11 +788,14 @@ def _merge(args) -> int:
             if row["path"] in RUN_ROWS:
                 about.append(row)
                 continue
-            seen = first.get(row["path"])
+            # (By absolute path, as the rows are sorted below: "./a.blend" in one report and
+            # "a.blend" in another are one file, which one run over both names checks once.)
+            key = os.path.abspath(row["path"])
+            seen = first.get(key)
             if seen is None:
-                first[row["path"]] = (len(rows), path)
+                first[key] = (len(rows), path)
                 rows.append(row)
-            elif seen[0] not in disputed and rows[seen[0]] != row:
+            elif seen[0] not in disputed and _differ(rows[seen[0]], row):
                 disputed.add(seen[0])
                 rows[seen[0]] = report.error_row(
                     row["path"], f"the reports disagree about this file: {seen[1]}, {path}")
@@ -808,6 +811,11 @@ def _merge(args) -> int:
     table.summary(rows)
     written = _write_reports(args, rows)
     return max(report.exit_code(rows), 0 if written else 2)
+
+
+def _differ(row, other) -> bool:
+    """Whether two reports' rows of one file say different things (its name aside)."""
+    return {**row, "path": None} != {**other, "path": None}
 
 
 def _worker_command(options: dict) -> tuple[list[str], dict]:

@@ -579,6 +579,18 @@ def test_merge_orders_relative_and_absolute_paths_as_one_run_does(cli, files, tm
     assert [row["path"] for row in one["files"]] == [str(paths[0]), paths[1]]
 
 
+def test_merge_counts_a_file_named_two_ways_once(cli, tmp_path):
+    # Keyed by the path as written, "sample_scenes/stage.blend" in one report and
+    # "./sample_scenes/stage.blend" in another made two files; one run over both names, one.
+    for k, name in enumerate(("sample_scenes/stage.blend", "./sample_scenes/stage.blend")):
+        assert cli.run(name, "--json", tmp_path / f"part-{k}.json").returncode == 0
+    merged = cli.run("merge", tmp_path / "part-0.json", tmp_path / "part-1.json", "--json",
+                     tmp_path / "all.json")
+    assert merged.returncode == 0, merged.stdout + merged.stderr
+    assert _report(tmp_path / "all.json")["summary"] == {"files": 1, "passed": 1, "failed": 0,
+                                                         "errors": 0}
+
+
 def test_a_timeout_of_inf_or_a_huge_one_is_no_limit(cli, files, tmp_path):
     folder, _ = files
     for timeout in ("inf", "1e12"):
