@@ -106,6 +106,9 @@ LOG_LINES, LOG_CHARS = 3, 400
 # Bytes read from the end of a dead process's log for those lines: a file that made Blender
 # print gigabytes must not be read into memory whole.
 LOG_TAIL = 1 << 16
+# Seconds a checker process that closed its result pipe gets to end before it is killed: one
+# still running then (hung in an exit handler, say) would otherwise stall the run for ever.
+EXIT_WAIT = 10.0
 # Seconds a file may take (--timeout): a file that hangs Blender must not stall a run forever.
 DEFAULT_TIMEOUT = 600.0
 # The most sides --proxy-sides takes (see build_parser).
@@ -914,7 +917,13 @@ class _Worker:
 
     def death(self) -> str:
         """Why the process ended, with the last lines it printed (on one line)."""
-        code = self.proc.wait()
+        try:
+            code = self.proc.wait(EXIT_WAIT)
+            lingered = ""
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            code = self.proc.wait()
+            lingered = f"it closed its result pipe but was still running {EXIT_WAIT:g} s later; "
         size = self.log.seek(0, os.SEEK_END)
         self.log.seek(max(0, size - LOG_TAIL))
         lines = [" ".join(line.split()) for line in
@@ -922,7 +931,7 @@ class _Worker:
         self.log.close()
         how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit code {code}"
         tail = " | ".join(lines[-LOG_LINES:])[-LOG_CHARS:]
-        return how + (f"; it last printed: {tail}" if tail else "")
+        return lingered + how + (f"; it last printed: {tail}" if tail else "")
 
 
 class _Pool:

@@ -493,6 +493,21 @@ def test_merge_refuses_a_report_without_its_summary_or_with_another(tmp_path):
         assert "not a readable check report" in row["error"] and "summary" in row["error"]
 
 
+def test_a_checker_process_that_closes_its_pipe_but_runs_on_is_killed(monkeypatch):
+    # The run waited for such a process to end with no bound (its file's row never came).
+    from addon import check
+
+    monkeypatch.setattr(check, "EXIT_WAIT", 0.5)
+    linger = "import os, sys, time; os.close(int(sys.argv[-1])); time.sleep(60)"
+    worker = check._Worker([sys.executable, "-c", linger], dict(os.environ))
+    start = time.monotonic()
+    why = worker.death()
+    assert time.monotonic() - start < 10
+    assert why.startswith("it closed its result pipe but was still running 0.5 s later; "
+                          "killed by SIGKILL"), why
+    os.close(worker.fd)
+
+
 def test_merge_takes_a_malformed_report_as_one_error_row(tmp_path):
     from addon import check
 
