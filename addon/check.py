@@ -165,9 +165,10 @@ reports (stdout: one row per file and a summary; progress on stderr from {progre
 
 many files:
   {prog} --shard K/N ... --json part-K.json     (K = 1..N, e.g. a Slurm array task)
-  {prog} merge part-*.json --json all.json [--junit all.xml]
+  {prog} merge part-1.json ... part-N.json --json all.json [--junit all.xml]
   The merged rows (in one run's order), summary and exit code are those of one run over all
-  the files (without its notes)."""
+  the files (without its notes). Name every shard's report: one that is missing is an error
+  row, while a glob (part-*.json) would merge the others into a pass."""
 
 
 class Interrupted(Exception):
@@ -269,6 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(
         prog=_prog(), formatter_class=argparse.RawDescriptionHelpFormatter,
+        # (The second form in the usage too: it was named only at the end of the help.)
+        usage="%(prog)s [options] FILE ...\n       %(prog)s merge REPORT.json ... [--json PATH] "
+              "[--junit PATH]",
         description=HELP_DESCRIPTION,
         epilog=HELP_EPILOG.format(prog=_prog(), progress=PROGRESS_FROM))
     parser.add_argument("files", nargs="*", metavar="FILE",

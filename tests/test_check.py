@@ -919,6 +919,11 @@ def test_help_and_usage_errors(cli):
                  "--proxy-sides", "--tolerance-scale", "--write-expectations", "--save-markers",
                  "--json", "--junit", "--jobs", "--isolate", "--timeout", "--shard", "merge"):
         assert flag in shown.stdout
+    # Both forms in the usage (merge was named only at the end of the help), and a glob of
+    # shard reports, which merges a missing shard away, is not what the help suggests.
+    assert re.search(r"^usage: .* FILE \.\.\.\n +.* merge REPORT\.json \.\.\.", shown.stdout,
+                     re.MULTILINE), shown.stdout
+    assert "part-*.json --json" not in shown.stdout
     # The report formats are part of the help: their key names are a public interface.
     for key in ('"files"', '"path"', '"status"', '"error"', '"cones"', '"lines"', '"hits"',
                 '"raycast_hits"', '"max_deviation"', '"tolerance"', '"grazing"', '"mismatches"',
