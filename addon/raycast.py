@@ -95,7 +95,9 @@ on their side -- unless the raycast is to blame for all of the rest, and the lin
 an analytic hit left over where the line passes within the noise band of a mesh vertex, with
 no raycast hit within its tolerance (the 32-bit test is not watertight, and a line through a
 vertex, such as a beam along the axis through a fanned cap's centre, can slip between all the
-faces there; one beside a raycast hit another took is a crossing reported twice), a raycast
+faces there; one beside a raycast hit another took is a crossing reported twice, and no more
+such hits than the raycast has fewer than the true cone: a slip costs the raycast a crossing,
+so a hit beyond the cone's count is the solver's), a raycast
 hit left over on a face whose plane the line lies in to within the noise across the mesh (the
 test then divides noise by noise, and reports hits beside the face: an edge on the floor a cone
 stands on, beside its base).
@@ -533,9 +535,13 @@ def compare_sources(cone: Cone, sides: int, origins, directions, t_min, t_max, a
             # A hit left over within tolerance of a raycast hit another took is one crossing
             # reported twice, at a vertex or not (a 1024-sided cone's rim vertices are closer
             # than the band: every hit there is at one); only one with none near can have
-            # slipped through.
-            slipped = all(not any(dev <= tol for dev, tol in (pair(j, k) for k in range(len(tr))))
-                          and _at_vertex(ray.vertices, o[i], d[i], ta[j], band) for j in lost)
+            # slipped through. And only as many as the raycast lacks: the line is not grazing,
+            # so the polygon is crossed as often as the true cone, and a slip costs the raycast
+            # a crossing; a hit beyond the cone's count (the same crossing reported twice, a
+            # few tolerances apart, beside a rim vertex) is the solver's.
+            slipped = len(lost) <= max(len(t_out) - len(tr), 0) and all(
+                not any(dev <= tol for dev, tol in (pair(j, k) for k in range(len(tr))))
+                and _at_vertex(ray.vertices, o[i], d[i], ta[j], band) for j in lost)
             if slipped and all(cos_inc[k] * ray_size[i] <= noise_len[i] for k in free):
                 # What is left is the raycast's own failing, not the solver's: Blender's
                 # ray-triangle test is not watertight, so a line through a vertex (the centre

@@ -991,3 +991,32 @@ def test_a_rim_hit_reported_twice_on_a_dense_slender_cone_is_still_reported(mesh
         result = compared(caster, 1024, origins, d, np.insert(line, k, i),
                           np.insert(points, k, points[k], axis=0), cone=cone)
         assert not result.ok and result.unmatched_analytic == 1, i
+
+
+def test_a_rim_hit_reported_twice_a_few_tolerances_apart_is_still_reported(mesh_cone):
+    # As above, but the second report 3 tolerances past the first along the line: no raycast
+    # hit lies within its tolerance, and it lies within a vertex's band (the rim vertices are
+    # closer than the band), so it was taken for the raycast slipping through there, though the
+    # raycast had found every crossing of the cone: a slip can only explain a hit the raycast
+    # lacks, never one more than the cone has.
+    _, caster = mesh_cone(1024, radius1=0.2, depth=2.0)
+    cone = Cone.from_apex_base((0, 0, 1), (0, 0, -1), 0.2)
+    rng = np.random.default_rng(0)
+    phi = rng.uniform(0, 2 * np.pi, 40)
+    around = np.column_stack([np.cos(phi), np.sin(phi), np.zeros(40)])
+    entry = (0.2 - rng.uniform(0, 4e-4, (40, 1))) * around + [0, 0, -1]
+    d = [0, 0, 1.4] - 0.26 * around
+    origins = entry - 0.5 * d
+    line, points = analytic(cone, origins, d)
+    assert compared(caster, 1024, origins, d, line, points, cone=cone).ok
+    checked = checked_lines(cone, 1024, caster, origins, d, line, points)
+    assert len(checked) >= 30
+    for i in checked:
+        k = int(np.flatnonzero(line == i)[0])
+        alone = compared(caster, 1024, origins[i:i + 1], d[i:i + 1],
+                         np.zeros(2, dtype=np.int64), points[line == i], cone=cone)
+        step = 3 * alone.tolerances[0] * d[i] / np.linalg.norm(d[i])
+        for extra in (points[k] + step, points[k] - step):
+            result = compared(caster, 1024, origins, d, np.insert(line, k, i),
+                              np.insert(points, k, extra, axis=0), cone=cone)
+            assert not result.ok and result.unmatched_analytic == 1, i
