@@ -257,6 +257,33 @@ def _measure(v, rings, apex):
     return vertex, -towards_small, angle, height, height - length, radii[big]
 
 
+def _check_sides(v, c, axis, rings, apex, edges):
+    """Raise unless the side's edges are a cone's: each ring vertex joined to the apex, or to
+    the other ring, and there only to vertices at most one step around the axis away.
+
+    The vertices alone do not make the cone: an edge turned (Rotate Edge) across two side
+    triangles keeps them all where they were, but the faces then cut the cone short, and hits
+    were marked on a surface the mesh does not have."""
+    a, b = edges.T
+    if len(rings) == 1:
+        ring = rings[0]
+        joined = np.concatenate([b[a == apex[0]], a[b == apex[0]]])
+        if not np.isin(ring, joined).all():
+            raise NotACone("side faces do not join every ring vertex to the apex")
+        return
+    ring_of = np.full(len(v), -1)
+    ring_of[rings[0]], ring_of[rings[1]] = 0, 1
+    across = (ring_of[a] >= 0) & (ring_of[b] >= 0) & (ring_of[a] != ring_of[b])
+    if not np.isin(np.concatenate(rings), edges[across]).all():
+        raise NotACone("side faces do not join every ring vertex to the other ring")
+    d = v - c
+    phi = _ring_angles(d - np.outer(d @ axis, axis), axis)
+    turn = np.abs(np.angle(np.exp(1j * (phi[a[across]] - phi[b[across]]))))
+    # (The rings are aligned, not twisted: a side edge turns by 0 or by one step.)
+    if np.any(turn > 1.5 * 2 * np.pi / len(rings[0])):
+        raise NotACone("side faces join ring vertices that are not neighbours")
+
+
 def _capped(rings, edges, edge_faces):
     """True for a closed surface, False when exactly the ring edges are open."""
     if len(edge_faces) == 0 or edge_faces.max() == 0:
@@ -334,6 +361,7 @@ def fit_cone(verts, edges, edge_faces):
             first_error = first_error or exc
     else:
         raise first_error
+    _check_sides(v, c, axis / np.linalg.norm(axis), rings, apex, edges)
     capped = _capped(rings, edges, edge_faces)
     vertex, axis, angle, height, h_min, radius = _measure(v, rings, apex)
     return ConeFit(vertex, axis, angle, height, h_min, radius, len(rings[0]), capped)

@@ -249,6 +249,46 @@ def test_twisted_frustum_is_not_a_cone():
     refuses("twisted", verts, edges, faces)
 
 
+def _swap_edge(edges, old, new):
+    """edges with the edge old (a vertex pair, either way round) replaced by new."""
+    edges = edges.copy()
+    row = np.flatnonzero((np.sort(edges, axis=1) == sorted(old)).all(axis=1))
+    assert len(row) == 1
+    edges[row[0]] = new
+    return edges
+
+
+# The vertices alone made the cone: an edge turned across two side triangles (Rotate Edge)
+# keeps every vertex where it was, but the side then cuts the cone short, and hits were marked
+# on a surface the mesh does not have.
+def test_a_frustum_whose_side_edge_turned_into_a_cap_chord_is_not_a_cone():
+    n = 12
+    verts, edges, faces = cone_mesh(n, 1.0, 0.5)
+    bottom, top = list(range(n)), list(range(n, 2 * n))
+    turned = _swap_edge(edges, (bottom[0], top[0]), (top[n - 1], top[1]))
+    refuses("side faces do not join every ring vertex to the other ring", verts, turned, faces)
+
+
+def test_a_frustum_side_edge_across_two_steps_is_not_a_cone():
+    n = 12
+    verts, edges, faces = cone_mesh(n, 1.0, 0.5)
+    skewed = np.vstack([edges, [(0, n + 2)]])
+    refuses("side faces join ring vertices that are not neighbours", verts, skewed,
+            np.append(faces, 2))
+    # Triangulated sides (diagonals one step round, either way) are the frustum still.
+    for turn in (1, -1):
+        diagonals = [(i, n + (i + turn) % n) for i in range(n)]
+        fit = fit_cone(verts, np.vstack([edges, diagonals]), np.append(faces, [2] * n))
+        assert fit.sides == n and fit.h_min > 0
+
+
+def test_a_cone_whose_apex_edge_turned_into_a_base_chord_is_not_a_cone():
+    n = 12
+    verts, edges, faces = cone_mesh(n, 1.0, 0.0)
+    turned = _swap_edge(edges, (0, n), (n - 1, 1))
+    refuses("side faces do not join every ring vertex to the apex", verts, turned, faces)
+
+
 def test_flat_polygon_is_not_a_cone():
     verts, edges, faces = cone_mesh(8, 1.0, 0.0)
     verts[8] = (0.0, 0.0, -1.0)  # the apex (after the 8 ring vertices) pulled into the base

@@ -269,6 +269,28 @@ def test_a_cone_with_split_edges_is_still_its_cone(fill, radii):
         assert found.cone.capped == (fill != "NOTHING")
 
 
+@pytest.mark.parametrize("radius2", [0.0, 0.5])
+def test_a_cone_with_a_side_edge_rotated_is_not_a_cone(radius2):
+    # Edge › Rotate Edge keeps every vertex: the fit took the mesh for the cone its vertices
+    # lie on, and marked hits where its turned faces cut the cone away.
+    import bmesh
+
+    cone = scenes.add_cone(vertices=8, radius2=radius2)
+    mesh = bmesh.new()
+    mesh.from_mesh(cone.data)
+    bmesh.ops.triangulate(mesh, faces=[f for f in mesh.faces if len(f.verts) == 4])
+    side = next(e for e in mesh.edges
+                if abs(e.verts[0].co.z - e.verts[1].co.z) > 1.0 and len(e.link_faces) == 2
+                and math.isclose(math.atan2(e.verts[0].co.y, e.verts[0].co.x),
+                                 math.atan2(e.verts[1].co.y, e.verts[1].co.x), abs_tol=1e-6))
+    bmesh.ops.rotate_edges(mesh, edges=[side])
+    mesh.to_mesh(cone.data)
+    mesh.free()
+    cone.data.update()
+    with pytest.raises(NotACone, match="side faces do not join every ring vertex"):
+        read_cone(cone, bpy.context.evaluated_depsgraph_get())
+
+
 def test_a_cone_with_a_loose_vertex_is_not_a_cone_and_says_so():
     # Like loose edges, a loose vertex is no part of a cone; the reason read "vertices are not
     # on one or two rings around an axis", which points nowhere near the stray vertex.
