@@ -279,7 +279,10 @@ class Cone:
         if r1 < r2:
             c1, c2, r1, r2 = c2, c1, r2, r1
         if r1 == 0.0:
-            raise ValueError("radii are both 0: a cone needs a base of non-zero radius")
+            # (from_apex_base has one radius: "radii" is not a word of its own.)
+            raise ValueError(f"{names[1]} must be > 0: a cone needs a base of non-zero radius"
+                             if names[3] is None else
+                             "radii are both 0: a cone needs a base of non-zero radius")
         if r1 == r2:
             raise ValueError("equal radii make a cylinder, not a cone")
         span = c1 - c2

@@ -692,9 +692,12 @@ def test_a_bad_value_is_quoted_shortened():
 
 
 def test_radii_both_zero_are_no_cone_rather_than_a_cylinder():
-    for call in (lambda: Cone.from_rings((0, 0, 0), 0.0, (0, 0, 1), 0.0),
-                 lambda: Cone.from_apex_base((0, 0, 1), (0, 0, 0), 0.0)):
-        with pytest.raises(ValueError, match="both 0"):
+    # from_apex_base has one radius: its message said "radii are both 0", from_rings' words.
+    for call, match in ((lambda: Cone.from_rings((0, 0, 0), 0.0, (0, 0, 1), 0.0),
+                         "^radii are both 0: a cone needs a base"),
+                        (lambda: Cone.from_apex_base((0, 0, 1), (0, 0, 0), 0.0),
+                         "^radius must be > 0: a cone needs a base")):
+        with pytest.raises(ValueError, match=match):
             call()
 
 
