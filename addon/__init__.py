@@ -15,21 +15,31 @@ def _modules():
     return [importlib.import_module(f".{name}", __name__) for name in _MODULES]
 
 
+_registered = False
+
+
 def register():
+    global _registered
     import bpy
 
     for module in _modules():
         module.register()
-    if not bpy.app.binary_path and "." not in __name__:
-        # A script's `import addon; addon.register()` in bpy, the Python module: bpy 4.2
-        # crashes and 4.5 hangs at the interpreter's exit while a Python operator, panel or menu
-        # entry is registered. atexit runs this before bpy's own exit handler (registered
-        # earlier, on import). Not for the installed add-on (a package inside Blender's module
-        # of it), which Blender disables at exit itself, nor in a Blender binary.
+    _registered = True
+    if not bpy.app.binary_path:
+        # In bpy, the Python module (a script's `import addon; addon.register()`, or the
+        # add-on's package imported by name): bpy 4.2 crashes and 4.5 hangs at the interpreter's
+        # exit while a Python operator, panel or menu entry is registered. atexit runs this
+        # before bpy's own exit handler (registered earlier, on import). Where Blender disables
+        # the add-on at exit too, the second unregister() does nothing. Not in a Blender binary,
+        # whose Python ends after Blender has freed what unregistering needs.
         atexit.register(unregister)
 
 
 def unregister():
+    global _registered
     atexit.unregister(unregister)
+    if not _registered:
+        return
+    _registered = False
     for module in reversed(_modules()):
         module.unregister()

@@ -58,13 +58,21 @@ print("registered")
 @pytest.mark.skipif(bool(bpy.app.binary_path), reason="a Blender binary unregisters add-ons "
                     "itself at exit; this is the bpy module's exit")
 @pytest.mark.parametrize("then", ["", "addon.unregister()\n"], ids=["left", "unregistered"])
-def test_a_script_that_registers_the_add_on_ends_cleanly(then):
-    """bpy 4.2 crashed and 4.5 hung forever at exit while the add-on was still registered."""
-    proc = subprocess.run([sys.executable, "-c", REGISTER_AND_END + then], cwd=ROOT,
-                          capture_output=True, text=True, timeout=60,
-                          stdin=subprocess.DEVNULL)
-    assert (proc.returncode, proc.stdout.splitlines()[-1:]) == (0, ["registered"]), proc.stderr
-    assert "Traceback" not in proc.stderr, proc.stderr
+def test_a_script_that_registers_the_add_on_ends_cleanly(then, tmp_path):
+    """bpy 4.2 crashed and 4.5 hung forever at exit while the add-on was still registered;
+    also (missed at first) where the add-on is imported as a package of another name (the
+    legacy zip's folder on sys.path), and where unregister() runs twice."""
+    (tmp_path / "cone_hits").symlink_to(ROOT, target_is_directory=True)
+    as_package = REGISTER_AND_END.replace("import addon\naddon.register()",
+                                          "import cone_hits as addon\naddon.register()")
+    for script, cwd in ((REGISTER_AND_END, ROOT), (as_package, tmp_path),
+                        (REGISTER_AND_END + "addon.unregister()\n", ROOT)):
+        proc = subprocess.run([sys.executable, "-c", script + then], cwd=cwd,
+                              capture_output=True, text=True, timeout=60,
+                              stdin=subprocess.DEVNULL)
+        assert (proc.returncode, proc.stdout.splitlines()[-1:]) == (0, ["registered"]), (
+            script, proc.stderr)
+        assert "Traceback" not in proc.stderr, proc.stderr
 
 
 @pytest.fixture()
