@@ -113,8 +113,9 @@ EXIT_WAIT = 10.0
 DEFAULT_TIMEOUT = 600.0
 # The most sides --proxy-sides takes (see build_parser).
 PROXY_SIDES_MAX = 100_000
-# The largest --tolerance-scale: a million facet gaps already let any hit pass, and a scale
-# near the float limit made a large scene's tolerances infinite, which JSON cannot hold.
+# The largest --tolerance-scale. A scale near the float limit made a large scene's tolerances
+# infinite, which JSON cannot hold; a million facet gaps are already 75 radii on the default 256
+# sides (5e-4 of the radius on the most, 100,000).
 TOLERANCE_SCALE_MAX = 1_000_000
 # Seconds a checker process may take to start (import bpy or start Blender, register the
 # add-on) when --timeout is shorter: a process that hangs before taking any file (a site hook

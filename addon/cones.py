@@ -264,9 +264,11 @@ def object_settings(obj):
     """The object's Object.cone_hits settings, or None where it holds none (or the add-on is not
     registered). Reading Object.cone_hits creates the group in the object's ID properties: a run
     that only looks at the objects, or cancels, would otherwise change each one it looked at."""
-    if "cone_hits" in obj.bl_rna.properties and obj.is_property_set("cone_hits"):
-        return obj.cone_hits
-    return None
+    try:
+        held = obj.is_property_set("cone_hits")
+    except TypeError:  # no such property: the add-on is not registered (a lookup in
+        return None    # bl_rna.properties first cost ten times this per object)
+    return obj.cone_hits if held else None
 
 
 def _spot_cone(obj, settings, units):

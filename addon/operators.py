@@ -308,8 +308,8 @@ class OBJECT_OT_cone_hits_verify(bpy.types.Operator):
         # (A grazing line's hits are compared with nothing: "3 hits match ..., 1 grazing" beside
         # 5 markers read as two hits missing.)
         text = (f"{matched} hits match the raycast on {_plural(len(results), 'pair')} "
-                f"(worst deviation {_ratio_text(worst)} of tolerance; "
-                f"{_plural(grazing, 'grazing line')} not compared)")
+                f"(worst deviation {_ratio_text(worst)} of tolerance"
+                + (f"; {_plural(grazing, 'grazing line')} not compared)" if grazing else ")"))
         if failed:
             names = ", ".join(f"{r.cone} x {r.source}" for r in failed)
             self.report({"WARNING"}, f"Raycast disagrees on {names}; {text}")

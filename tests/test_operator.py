@@ -605,6 +605,11 @@ def test_verify_reports_agreement_with_the_raycast(capfd):
     worst = max(r.worst_ratio for r in raycast.verify(bpy.context))
     assert 0.995 < worst < 1
     assert "(worst deviation 0.99 of tolerance; " in out
+    # With no grazing line, nothing is said of them ("0 grazing lines not compared" was).
+    scenes.select(cone, scenes.add_edges("Beam", [(-3, 0.05, 0.1)], [(3, 0.05, 0.1)]))
+    assert bpy.ops.object.cone_hits_verify() == {"FINISHED"}
+    assert re.search(r"Raycast agrees: 2 hits match the raycast on 1 pair \(worst deviation "
+                     r"\d\.\d\d of tolerance\)\n", capfd.readouterr().out)
 
 
 @pytest.mark.parametrize(("ratio", "text"), [(0.9993, "0.99"), (0.5, "0.50"), (1.0, "1.00"),
