@@ -969,11 +969,10 @@ def test_a_hit_moved_toward_the_other_is_held_to_its_own_facet_gap(mesh_cone):
     assert tried >= 3
 
 
-def test_a_rim_hit_reported_twice_on_a_dense_slender_cone_is_still_reported(mesh_cone):
-    # Lines entering a 1024-sided slender cone through its base within 4e-4 of the rim, where
-    # the rim vertices lie closer together than the band around a vertex: a solver reporting
-    # that crossing twice (as a cap hit and a side hit) left one over at a vertex, taken for
-    # the raycast slipping through there though it had found the crossing.
+def _rim_entries(mesh_cone):
+    """A 1024-sided slender cone (caster, analytic cone) and 40 lines entering it through its
+    base within 4e-4 of the rim, with their analytic hits and the lines compared (not grazing):
+    the rim vertices there lie closer together than the band around a vertex."""
     _, caster = mesh_cone(1024, radius1=0.2, depth=2.0)
     cone = Cone.from_apex_base((0, 0, 1), (0, 0, -1), 0.2)
     rng = np.random.default_rng(0)
@@ -986,6 +985,15 @@ def test_a_rim_hit_reported_twice_on_a_dense_slender_cone_is_still_reported(mesh
     assert compared(caster, 1024, origins, d, line, points, cone=cone).ok
     checked = checked_lines(cone, 1024, caster, origins, d, line, points)
     assert len(checked) >= 30
+    return caster, cone, origins, d, line, points, checked
+
+
+def test_a_rim_hit_reported_twice_on_a_dense_slender_cone_is_still_reported(mesh_cone):
+    # Lines entering a 1024-sided slender cone through its base within 4e-4 of the rim, where
+    # the rim vertices lie closer together than the band around a vertex: a solver reporting
+    # that crossing twice (as a cap hit and a side hit) left one over at a vertex, taken for
+    # the raycast slipping through there though it had found the crossing.
+    caster, cone, origins, d, line, points, checked = _rim_entries(mesh_cone)
     for i in checked:
         k = int(np.flatnonzero(line == i)[0])
         result = compared(caster, 1024, origins, d, np.insert(line, k, i),
@@ -999,18 +1007,7 @@ def test_a_rim_hit_reported_twice_a_few_tolerances_apart_is_still_reported(mesh_
     # closer than the band), so it was taken for the raycast slipping through there, though the
     # raycast had found every crossing of the cone: a slip can only explain a hit the raycast
     # lacks, never one more than the cone has.
-    _, caster = mesh_cone(1024, radius1=0.2, depth=2.0)
-    cone = Cone.from_apex_base((0, 0, 1), (0, 0, -1), 0.2)
-    rng = np.random.default_rng(0)
-    phi = rng.uniform(0, 2 * np.pi, 40)
-    around = np.column_stack([np.cos(phi), np.sin(phi), np.zeros(40)])
-    entry = (0.2 - rng.uniform(0, 4e-4, (40, 1))) * around + [0, 0, -1]
-    d = [0, 0, 1.4] - 0.26 * around
-    origins = entry - 0.5 * d
-    line, points = analytic(cone, origins, d)
-    assert compared(caster, 1024, origins, d, line, points, cone=cone).ok
-    checked = checked_lines(cone, 1024, caster, origins, d, line, points)
-    assert len(checked) >= 30
+    caster, cone, origins, d, line, points, checked = _rim_entries(mesh_cone)
     for i in checked:
         k = int(np.flatnonzero(line == i)[0])
         alone = compared(caster, 1024, origins[i:i + 1], d[i:i + 1],
