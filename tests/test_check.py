@@ -591,7 +591,8 @@ def test_merge_orders_relative_and_absolute_paths_as_one_run_does(cli, files, tm
     assert merged.returncode == 0, merged.stdout + merged.stderr
     one = _report(tmp_path / "one.json")
     assert _report(tmp_path / "all.json") == one
-    assert [row["path"] for row in one["files"]] == [str(paths[0]), paths[1]]
+    # (By absolute path: in a clone under /tmp/ci the sample scene comes first.)
+    assert [row["path"] for row in one["files"]] == sorted(map(str, paths), key=os.path.abspath)
 
 
 def test_merge_counts_a_file_named_two_ways_once(cli, tmp_path):
