@@ -290,9 +290,14 @@ def type_name(obj):
     return obj.bl_rna.properties["type"].enum_items[obj.type].name.lower().removesuffix(" v3")
 
 
-def read_cone(obj, depsgraph=None) -> SceneCone:
+def read_cone(obj, depsgraph=None, *, local=False) -> SceneCone:
     """The cone an object stands for, or NotACone(reason); its summary in the length units of
-    the depsgraph's scene (metres without one)."""
+    the depsgraph's scene (metres without one).
+
+    local=True: only the cone in the object's local space, whatever its transform now (a
+    zero, singular or non-finite matrix_world is kept as it is, not refused): what Mark as Cone
+    stores is local, and an object scaled up from zero by its animation holds its cone at every
+    frame."""
     settings = getattr(obj, "cone_hits", None)
     if settings is not None and settings.is_cone:
         source, (cone, sides, radius, label) = "MARKED", _marked_cone(settings)
@@ -306,7 +311,8 @@ def read_cone(obj, depsgraph=None) -> SceneCone:
         kind = type_name(obj)
         raise NotACone(f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}")
     units = units_of(depsgraph.scene if depsgraph is not None else None)
-    return SceneCone(obj.name_full, source, cone, _matrix(obj), sides, radius,
+    matrix = np.array(obj.matrix_world, dtype=np.float64) if local else _matrix(obj)
+    return SceneCone(obj.name_full, source, cone, matrix, sides, radius,
                      _describe(label, cone, sides, units), obj, units)
 
 

@@ -238,7 +238,9 @@ of a mesh cone, a spot's or a cone empty's cone) and turn the override on, to ed
         settings = obj.cone_hits
         was_marked, settings.is_cone = settings.is_cone, False
         try:
-            found = read_cone(obj, context.evaluated_depsgraph_get())
+            # The settings are local: a transform that makes the cone unusable now (scaled to
+            # zero) refused it as "not a cone".
+            found = read_cone(obj, context.evaluated_depsgraph_get(), local=True)
         except NotACone as exc:
             settings.is_cone = was_marked
             # Marked, the object is a cone everywhere else (the panel says so): what failed is

@@ -703,6 +703,31 @@ def test_mark_as_cone_refuses_a_half_angle_the_settings_cannot_hold():
     assert needle.cone_hits.is_cone
 
 
+@pytest.mark.parametrize("kind", ["mesh", "spot", "empty"])
+def test_mark_as_cone_fills_the_local_cone_of_an_object_scaled_to_zero(kind):
+    # The settings are local, and an object an animation scales up from zero holds its cone at
+    # every frame: at scale 0 Mark as Cone said "Cone is not a cone (zero or singular scale)"
+    # and marked nothing.
+    obj = {"mesh": scenes.add_cone, "spot": lambda: scenes.add_spot(spot_size=1.0),
+           "empty": lambda: scenes.add_empty(display_type="CONE", size=0.5)}[kind]()
+    obj.scale = (0.0, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    scenes.select(obj)
+    assert bpy.ops.object.cone_hits_mark() == {"FINISHED"}
+    # Blender's default cone: apex (0, 0, 1), base radius 1 at z = -1; a spot: apex at its
+    # origin, down its -Z, half its size; a cone empty of size s: apex (0, 2s, 0), base radius s.
+    apex, axis, angle, height = {
+        "mesh": ((0, 0, 1), (0, 0, -1), math.atan(0.5), 2.0),
+        "spot": ((0, 0, 0), (0, 0, -1), 0.5, 0.0),
+        "empty": ((0, 1, 0), (0, -1, 0), math.atan(0.5), 1.0)}[kind]
+    settings = obj.cone_hits
+    assert settings.is_cone
+    assert tuple(settings.apex) == pytest.approx(apex, abs=1e-6)
+    assert tuple(settings.axis) == pytest.approx(axis, abs=1e-6)
+    assert settings.angle == pytest.approx(angle, abs=1e-6)
+    assert settings.height == pytest.approx(height, abs=1e-6)
+
+
 def test_edit_mode_runs_leave_edit_mode_on_and_no_data_behind():
     # In edit mode the operators add and delete one throwaway data-block so that Blender's
     # edit-mode undo step also restores the markers (the UI test undoes it for real).
