@@ -5,7 +5,7 @@ import textwrap
 
 import bpy
 
-from .cones import NotACone, read_cone, world_parts
+from .cones import BadCone, NotACone, read_cone, world_parts
 from .markers import is_marker
 from .properties import SHARED_OPTIONS
 
@@ -35,6 +35,13 @@ def status_text(obj, depsgraph=None):
     try:
         found = read_cone(obj, depsgraph)
         return ", ".join([found.summary, *world_parts(found)])
+    except BadCone as exc:
+        # Its cone may be fine and only its transform unusable (scaled to zero): that read "not
+        # a cone (zero or singular scale)" beside a mesh that plainly is one.
+        try:
+            return f"{read_cone(obj, depsgraph, local=True).summary}, unusable in the world ({exc})"
+        except NotACone:
+            return f"not a cone ({exc})"
     except NotACone as exc:
         return f"not a cone ({exc})"
     except Exception as exc:  # a drawing panel must show, not raise

@@ -111,6 +111,25 @@ def test_status_line_says_what_a_scaled_cone_is_in_the_world(scene):
     assert status(spot) == "spot cone: half-angle 20°, infinite, world half-angle 36.05°"
 
 
+def test_status_line_of_a_cone_scaled_to_zero_says_it_is_a_cone_unusable_in_the_world(scene):
+    # It read "not a cone (zero or singular scale)" beside a mesh that plainly is one (and one
+    # an animation scales up from zero is a cone at every other frame).
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    cone = scenes.add_cone(scale=(0, 0, 0))
+    spot = scenes.add_spot(spot_size=math.radians(40))
+    spot.scale = (1, 0, 1)
+    flat = scenes.add_spot("Flat", spot_size=math.pi)
+    flat.scale = (0, 0, 0)
+    bpy.context.view_layer.update()
+    assert status_text(cone, depsgraph) == ("mesh cone: 32 sides, half-angle 26.57°, height 2 m, "
+                                            "closed, unusable in the world (zero or singular "
+                                            "scale)")
+    assert status_text(spot, depsgraph) == (
+        "spot cone: half-angle 20°, infinite, unusable in the world (zero or singular scale)")
+    # No cone at any scale: what it is not comes first.
+    assert status_text(flat, depsgraph).startswith("not a cone (not an acute cone")
+
+
 # (system, unit scale, length unit, separate units) -> a cone scaled by 3's height and world
 # height as Blender's own length fields show them.
 UNIT_SETTINGS = {
