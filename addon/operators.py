@@ -23,7 +23,6 @@ from .cones import (
     read_cone,
     selection_sources,
     split_selection,
-    units_of,
 )
 from .lines import INSTANCES_SKIPPED, is_collection_instance, placed_by, read_lines
 from .properties import DEFAULT_COLLECTION, EMPTY_DISPLAY_TYPES, SharedOptions
@@ -263,7 +262,7 @@ of a mesh cone, a spot's or a cone empty's cone) and turn the override on, to ed
         # with a report of the mesh's angle.
         limits = settings.bl_rna.properties["angle"]
         if not limits.hard_min <= cone.angle <= limits.hard_max:
-            units = units_of(context.scene)
+            units = found.units
             self.report({"ERROR"}, f"{obj.name}'s half-angle {angle_text(cone.angle, units)} is "
                         "outside what a marked cone holds "
                         f"({angle_text(limits.hard_min, units)} to "
